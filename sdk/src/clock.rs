@@ -1,0 +1,8 @@
+//! The host's monotonic clock in nanoseconds, the time base of every frame
+//! timestamp (`CLOCK_MONOTONIC`, comparable across processes on one host).
+
+/// Nanoseconds of `CLOCK_MONOTONIC`.
+pub fn monotonic_ns() -> u64 {
+    let t = rustix::time::clock_gettime(rustix::time::ClockId::Monotonic);
+    (t.tv_sec as u64).saturating_mul(1_000_000_000) + t.tv_nsec as u64
+}

@@ -1,0 +1,141 @@
+//! The one error type of the SDK.
+//!
+//! Sensors, perception and (later) policies and embodiments are chosen at run
+//! time, so the SDK uses a single concrete [`Error`] rather than associated
+//! error types. Generic code reacts to [`Error::kind`], a small `Copy` enum
+//! that the C API maps to stable status codes; the variants keep the detail
+//! (which file, which sensor, which shape) for the message.
+
+use std::path::PathBuf;
+
+/// The class of a failure, for code that reacts to it rather than prints it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum ErrorKind {
+    /// An argument or configuration value is out of its domain.
+    InvalidArgument,
+    /// A buffer, image or tensor has the wrong shape or length.
+    Shape,
+    /// Reading or writing a file failed.
+    Io,
+    /// A file was read but its contents are not what they claim to be.
+    Decode,
+    /// A sensor failed to deliver a frame.
+    Sensor,
+    /// The two sensors' frames could not be brought within the sync tolerance.
+    Unsynchronised,
+    /// Perception was asked for a field before a base (undeformed) frame was set.
+    NotTared,
+    /// An internal invariant broke (a worker thread died); the object is unusable.
+    Internal,
+}
+
+/// Every error the SDK returns.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// An argument or configuration value is out of its domain.
+    #[error("invalid {what}: {reason}")]
+    InvalidArgument {
+        /// What was invalid (a parameter or field name).
+        what: &'static str,
+        /// Why.
+        reason: String,
+    },
+    /// A buffer, image or tensor has the wrong shape.
+    #[error("{what} has shape {got}, expected {expected}")]
+    Shape {
+        /// What had the wrong shape.
+        what: &'static str,
+        /// The shape that was required.
+        expected: String,
+        /// The shape that was given.
+        got: String,
+    },
+    /// An I/O operation on a file failed.
+    // The I/O error is part of the message rather than a `source`, so a
+    // single line (the C API's last-error string, the CLI's error line)
+    // says everything without repeating itself.
+    #[error("{}: {error}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The underlying error.
+        error: std::io::Error,
+    },
+    /// A file's contents could not be decoded.
+    #[error("{}: {reason}", path.display())]
+    Decode {
+        /// The file.
+        path: PathBuf,
+        /// What was wrong with it.
+        reason: String,
+    },
+    /// A sensor failed to deliver a frame.
+    #[error("sensor {sensor}: {reason}")]
+    Sensor {
+        /// The sensor's name (its side, or its device).
+        sensor: String,
+        /// What went wrong.
+        reason: String,
+    },
+    /// Left and right frames could not be paired within the tolerance.
+    #[error(
+        "left and right frames are {skew_ns} ns apart after {attempts} attempts (tolerance {tolerance_ns} ns)"
+    )]
+    Unsynchronised {
+        /// The remaining capture-time difference.
+        skew_ns: u64,
+        /// The tolerance that was asked for.
+        tolerance_ns: u64,
+        /// How many reads were tried.
+        attempts: u32,
+    },
+    /// No base frame has been set for a sensor.
+    #[error("no base frame for the {side} sensor: tare before processing")]
+    NotTared {
+        /// The side without a base frame.
+        side: &'static str,
+    },
+    /// An internal invariant broke.
+    #[error("internal error: {0}")]
+    Internal(&'static str),
+}
+
+impl Error {
+    /// The class of this error.
+    pub fn kind(&self) -> ErrorKind {
+        match self {
+            Error::InvalidArgument { .. } => ErrorKind::InvalidArgument,
+            Error::Shape { .. } => ErrorKind::Shape,
+            Error::Io { .. } => ErrorKind::Io,
+            Error::Decode { .. } => ErrorKind::Decode,
+            Error::Sensor { .. } => ErrorKind::Sensor,
+            Error::Unsynchronised { .. } => ErrorKind::Unsynchronised,
+            Error::NotTared { .. } => ErrorKind::NotTared,
+            Error::Internal(_) => ErrorKind::Internal,
+        }
+    }
+
+    pub(crate) fn invalid(what: &'static str, reason: impl Into<String>) -> Self {
+        Error::InvalidArgument {
+            what,
+            reason: reason.into(),
+        }
+    }
+
+    pub(crate) fn shape(
+        what: &'static str,
+        expected: impl std::fmt::Display,
+        got: impl std::fmt::Display,
+    ) -> Self {
+        Error::Shape {
+            what,
+            expected: expected.to_string(),
+            got: got.to_string(),
+        }
+    }
+}
+
+/// `Result` with the SDK's [`Error`].
+pub type Result<T, E = Error> = std::result::Result<T, E>;

@@ -1,0 +1,159 @@
+//! PNG files in and out, as [`RgbImage`].
+//!
+//! PNG is lossless, so any conforming decoder gives the same pixels as the
+//! reference pipeline's `cv2.imread`; gray, palette, alpha and 16-bit files
+//! are normalised to 8-bit RGB.
+
+use std::fs::File;
+use std::io::{BufReader, BufWriter};
+use std::path::Path;
+
+use crate::error::{Error, Result};
+use crate::frame::RgbImage;
+
+/// Reads a PNG file as 8-bit RGB.
+pub fn read_png(path: impl AsRef<Path>) -> Result<RgbImage> {
+    let path = path.as_ref();
+    let file = File::open(path).map_err(|error| Error::Io {
+        path: path.to_owned(),
+        error,
+    })?;
+    let decode_err = |e: png::DecodingError| Error::Decode {
+        path: path.to_owned(),
+        reason: format!("not a readable PNG image ({e})"),
+    };
+    let mut decoder = png::Decoder::new(BufReader::new(file));
+    decoder.set_transformations(png::Transformations::normalize_to_color8());
+    let mut reader = decoder.read_info().map_err(decode_err)?;
+    let size = reader.output_buffer_size().ok_or_else(|| Error::Decode {
+        path: path.to_owned(),
+        reason: "image too large".into(),
+    })?;
+    let mut buf = vec![0u8; size];
+    let info = reader.next_frame(&mut buf).map_err(decode_err)?;
+    let (rows, cols) = (info.height as usize, info.width as usize);
+    let pixels = rows * cols;
+    let rgb = match info.color_type {
+        png::ColorType::Rgb => {
+            buf.truncate(pixels * 3);
+            buf
+        }
+        png::ColorType::Rgba => buf[..pixels * 4]
+            .chunks_exact(4)
+            .flat_map(|p| [p[0], p[1], p[2]])
+            .collect(),
+        png::ColorType::Grayscale => buf[..pixels].iter().flat_map(|&g| [g, g, g]).collect(),
+        png::ColorType::GrayscaleAlpha => buf[..pixels * 2]
+            .chunks_exact(2)
+            .flat_map(|p| [p[0], p[0], p[0]])
+            .collect(),
+        png::ColorType::Indexed => {
+            return Err(Error::Decode {
+                path: path.to_owned(),
+                reason: "palette image was not expanded".into(),
+            });
+        }
+    };
+    RgbImage::from_vec(rows, cols, rgb).map_err(|e| Error::Decode {
+        path: path.to_owned(),
+        reason: e.to_string(),
+    })
+}
+
+/// Writes an RGB image as PNG.
+pub fn write_png(path: impl AsRef<Path>, image: &RgbImage) -> Result<()> {
+    let path = path.as_ref();
+    let io_err = |error| Error::Io {
+        path: path.to_owned(),
+        error,
+    };
+    let file = File::create(path).map_err(io_err)?;
+    let encode_err = |e: png::EncodingError| Error::Io {
+        path: path.to_owned(),
+        error: std::io::Error::other(e.to_string()),
+    };
+    let mut encoder = png::Encoder::new(
+        BufWriter::new(file),
+        image.cols() as u32,
+        image.rows() as u32,
+    );
+    encoder.set_color(png::ColorType::Rgb);
+    encoder.set_depth(png::BitDepth::Eight);
+    let mut writer = encoder.write_header().map_err(encode_err)?;
+    writer
+        .write_image_data(image.as_bytes())
+        .map_err(encode_err)?;
+    writer.finish().map_err(encode_err)
+}
+
+/// One sample of a sensor pair on disk: base and current image per side.
+#[derive(Debug, Clone)]
+pub struct SamplePair {
+    /// The files' common prefix (`pair00` for `pair00_left_base.png`).
+    pub name: String,
+    /// `(base, current)` of the left sensor.
+    pub left: (RgbImage, RgbImage),
+    /// `(base, current)` of the right sensor.
+    pub right: (RgbImage, RgbImage),
+}
+
+/// Reads every sample pair in `dir`, named like the reference data:
+/// `<name>_left_base.png`, `<name>_left_current.png`, `<name>_right_base.png`,
+/// `<name>_right_current.png`. Sorted by name.
+///
+/// Errors: the folder cannot be read, holds no pair, a pair is incomplete,
+/// an image is unreadable, or a pair's images differ in size.
+pub fn read_sample_pairs(dir: impl AsRef<Path>) -> Result<Vec<SamplePair>> {
+    let dir = dir.as_ref();
+    let io = |error| Error::Io {
+        path: dir.to_owned(),
+        error,
+    };
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .map_err(io)?
+        .filter_map(|e| e.ok())
+        .filter_map(|e| {
+            let file = e.file_name().into_string().ok()?;
+            file.strip_suffix("_left_base.png").map(str::to_owned)
+        })
+        .collect();
+    names.sort();
+    if names.is_empty() {
+        return Err(Error::Decode {
+            path: dir.to_owned(),
+            reason: "no sample pairs (<name>_left_base.png and its three companions)".into(),
+        });
+    }
+    names
+        .into_iter()
+        .map(|name| {
+            let load =
+                |side: &str, which: &str| read_png(dir.join(format!("{name}_{side}_{which}.png")));
+            let pair = SamplePair {
+                left: (load("left", "base")?, load("left", "current")?),
+                right: (load("right", "base")?, load("right", "current")?),
+                name,
+            };
+            let size = pair.left.0.size();
+            for (what, img) in [
+                ("left current", &pair.left.1),
+                ("right base", &pair.right.0),
+                ("right current", &pair.right.1),
+            ] {
+                if img.size() != size {
+                    return Err(Error::Decode {
+                        path: dir.join(format!("{}_{}.png", pair.name, what.replace(' ', "_"))),
+                        reason: format!(
+                            "{what} image is {}x{}, the left base is {}x{}",
+                            img.rows(),
+                            img.cols(),
+                            size.0,
+                            size.1
+                        ),
+                    });
+                }
+            }
+            Ok(pair)
+        })
+        .collect()
+}

@@ -1,0 +1,28 @@
+//! libtactile: tactile compliance for position-controlled robots.
+//!
+//! GelSlim fingertip images become a shear field (optical flow from the
+//! grasp-time base image, reduced to a grid), its natural Helmholtz-Hodge
+//! decomposition, and the tensor a learned policy turns into an end-effector
+//! velocity.
+//!
+//! - [`frame`]: images and frames, the data every part exchanges.
+//! - [`sensor`]: the [`sensor::TactileSensor`] trait, the synchronised left/right
+//!   pair with tare, a camera through OpenCV and a synthetic GelSlim with
+//!   ground truth.
+//! - [`perception`]: flow → grid → HHD → representation tensor, allocation
+//!   free once warm.
+//! - [`image_io`]: PNG in and out, sample pairs on disk.
+//! - [`bench`]: stage latencies, as `tactile bench` reports them.
+//!
+//! Every fallible call returns [`Result`]; [`Error::kind`] classifies the
+//! failure for code (and the C API) that reacts to it.
+
+pub mod bench;
+pub mod clock;
+pub mod error;
+pub mod frame;
+pub mod image_io;
+pub mod perception;
+pub mod sensor;
+
+pub use error::{Error, ErrorKind, Result};

@@ -1,0 +1,114 @@
+//! A warm perception tick allocates nothing: a counting global allocator
+//! watches every thread (the worker included) while the pipeline runs.
+//!
+//! Its own test binary without the libtest harness, so no other test or
+//! harness thread allocates while it counts.
+#![allow(unsafe_code)] // the counting allocator
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use tactile::frame::SensorId;
+use tactile::perception::{Mode, Pipeline, PipelineConfig, Representation};
+use tactile::sensor::TactileSensor;
+use tactile::sensor::synthetic::{ContactLoad, SyntheticConfig, SyntheticGelSlim};
+
+struct Counting;
+
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+// SAFETY: every call forwards to the system allocator with the caller's
+// arguments unchanged; counting touches only an atomic.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn check(mode: Mode, representation: Representation, parallel: bool) {
+    let config = PipelineConfig {
+        mode,
+        representation,
+        parallel,
+        ..PipelineConfig::default()
+    };
+    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let mut pipeline = Pipeline::new(config).unwrap();
+    // The counter works: building the pipeline allocates its buffers.
+    assert!(
+        ALLOCATIONS.load(Ordering::SeqCst) - before > 10,
+        "the allocator is not counting"
+    );
+    let mut left = SyntheticGelSlim::new(SyntheticConfig::new(SensorId::Left, 1)).unwrap();
+    let mut right = SyntheticGelSlim::new(SyntheticConfig::new(SensorId::Right, 2)).unwrap();
+    let (mut l, mut r) = (left.read().unwrap(), right.read().unwrap());
+    pipeline.set_base(SensorId::Left, &l.image).unwrap();
+    pipeline.set_base(SensorId::Right, &r.image).unwrap();
+    let load = ContactLoad {
+        shear: [3.0, -2.0],
+        normal: 8.0,
+        torsion: 0.01,
+    };
+    left.set_load(load);
+    right.set_load(load);
+    // Rendering a frame allocates nothing either (it writes into the frame).
+    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    left.read_into(&mut l).unwrap();
+    right.read_into(&mut r).unwrap();
+    let render = ALLOCATIONS.load(Ordering::SeqCst) - before;
+    // Warm up: the first ticks may touch lazily initialised state.
+    for _ in 0..3 {
+        pipeline.process(&l.image, &r.image).unwrap();
+    }
+    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let ticks = 20;
+    for _ in 0..ticks {
+        pipeline.process(&l.image, &r.image).unwrap();
+    }
+    let during = ALLOCATIONS.load(Ordering::SeqCst) - before;
+    let name = format!(
+        "{}/{}/{}",
+        mode,
+        representation.name(),
+        if parallel { "parallel" } else { "serial" }
+    );
+    println!("{name}: {during} allocations in {ticks} warm ticks, {render} rendering two frames");
+    assert_eq!(during, 0, "{name}: a warm tick allocated");
+    assert_eq!(render, 0, "{name}: rendering a synthetic frame allocated");
+}
+
+fn main() {
+    for parallel in [true, false] {
+        check(Mode::Compat, Representation::Hhd, parallel);
+        check(Mode::Fast, Representation::Hhd, parallel);
+        check(Mode::Compat, Representation::ShearField, parallel);
+        check(
+            Mode::Fast,
+            Representation::Tactile {
+                rows: 80,
+                cols: 107,
+            },
+            parallel,
+        );
+    }
+    println!("zero_alloc: ok");
+}
