@@ -1,0 +1,327 @@
+//! A synthetic GelSlim: a textured gel image deformed by a contact model,
+//! with known displacement, so the whole stack runs with ground truth and
+//! without hardware.
+//!
+//! The gel's printed texture is displaced by the contact model
+//! ([`ContactPatch`]): tangential force shears the patch, torsion about the gel
+//! normal twists it (curl), normal load dilates it (divergence) and
+//! brightens it. Lighting (brightness, tint, a linear gradient) and
+//! Gaussian pixel noise are applied on top. Everything is deterministic by
+//! seed: the same configuration, load and sequence number give the same
+//! bytes.
+//!
+//! ```
+//! use tactile::frame::SensorId;
+//! use tactile::sensor::TactileSensor;
+//! use tactile::sensor::synthetic::{ContactLoad, SyntheticConfig, SyntheticGelSlim};
+//!
+//! let mut gel = SyntheticGelSlim::new(SyntheticConfig::new(SensorId::Left, 7)).unwrap();
+//! let base = gel.read().unwrap();
+//! gel.set_load(ContactLoad { shear: [2.0, 0.0], normal: 5.0, torsion: 0.0 });
+//! let pressed = gel.read().unwrap();
+//! assert_eq!(pressed.seq, base.seq + 1);
+//! assert_ne!(pressed.image, base.image);
+//! ```
+
+mod contact;
+mod texture;
+
+pub use contact::{ContactGain, ContactLoad, ContactPatch, FingerLoad, Grasp, Mounting, Wrench};
+
+use std::num::NonZeroU64;
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+
+use self::texture::Texture;
+use super::TactileSensor;
+use crate::error::{Error, Result};
+use crate::frame::{Frame, GELSLIM_COLS, GELSLIM_ROWS, SensorId};
+
+/// Illumination of the gel.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Lighting {
+    /// Overall gain on the texture (1 = nominal).
+    pub brightness: f32,
+    /// Per-channel gain, RGB.
+    pub tint: [f32; 3],
+    /// Relative change of brightness across the image, `[along columns,
+    /// along rows]` (0.1 = 10 % brighter at the right edge than at the left).
+    pub gradient: [f32; 2],
+}
+
+impl Default for Lighting {
+    fn default() -> Self {
+        // GelSlim's LEDs light the gel from the sides: a mild gradient and a
+        // slightly warm tint.
+        Lighting {
+            brightness: 1.0,
+            tint: [1.0, 0.95, 0.9],
+            gradient: [0.1, -0.05],
+        }
+    }
+}
+
+/// Everything that makes one synthetic sensor.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SyntheticConfig {
+    /// Which finger.
+    pub id: SensorId,
+    /// Image rows.
+    pub rows: usize,
+    /// Image columns.
+    pub cols: usize,
+    /// Seed of the texture and the noise.
+    pub seed: u64,
+    /// Frame rate, Hz.
+    pub rate_hz: f64,
+    /// Capture time of frame 0, nanoseconds (offsets one sensor's clock
+    /// from the other's).
+    pub phase_ns: u64,
+    /// Receive time minus capture time, nanoseconds.
+    pub latency_ns: u64,
+    /// Lose every n-th frame (its sequence number and time slot are skipped),
+    /// as a camera does under load.
+    pub drop_every: Option<NonZeroU64>,
+    /// Tool → sensor rotation, used by [`SyntheticGelSlim::set_finger_load`].
+    pub mounting: Mounting,
+    /// Displacement per unit load.
+    pub gain: ContactGain,
+    /// Where the object touches the gel.
+    pub patch: ContactPatch,
+    /// Illumination.
+    pub lighting: Lighting,
+    /// Standard deviation of the pixel noise, 8-bit levels.
+    pub noise_sigma: f32,
+}
+
+impl SyntheticConfig {
+    /// A GelSlim 4.0-sized sensor (320×427, 30 Hz) on side `id` with the
+    /// reference gripper's mounting and defaults for everything else.
+    pub fn new(id: SensorId, seed: u64) -> Self {
+        Self::with_size(id, seed, GELSLIM_ROWS, GELSLIM_COLS)
+    }
+
+    /// As [`SyntheticConfig::new`] with another image size; the contact patch
+    /// is centred and scaled to the image.
+    pub fn with_size(id: SensorId, seed: u64, rows: usize, cols: usize) -> Self {
+        SyntheticConfig {
+            id,
+            rows,
+            cols,
+            seed,
+            rate_hz: 30.0,
+            phase_ns: 0,
+            latency_ns: 2_000_000,
+            drop_every: None,
+            mounting: Mounting::for_side(id),
+            gain: ContactGain::default(),
+            patch: ContactPatch {
+                centre: [(cols as f64 - 1.0) / 2.0, (rows as f64 - 1.0) / 2.0],
+                radius_px: 0.35 * rows.min(cols) as f64,
+            },
+            lighting: Lighting::default(),
+            noise_sigma: 1.0,
+        }
+    }
+
+    fn validate(&self) -> Result<()> {
+        let bad = |reason: String| Err(Error::invalid("synthetic sensor config", reason));
+        if self.rows < 8 || self.cols < 8 {
+            return bad(format!(
+                "image {}x{} is too small (at least 8x8)",
+                self.rows, self.cols
+            ));
+        }
+        if !(self.rate_hz.is_finite() && self.rate_hz > 0.0) {
+            return bad(format!("rate_hz {} must be positive", self.rate_hz));
+        }
+        if !(self.patch.radius_px.is_finite() && self.patch.radius_px > 0.0) {
+            return bad(format!(
+                "patch radius {} px must be positive",
+                self.patch.radius_px
+            ));
+        }
+        if !(self.noise_sigma.is_finite() && self.noise_sigma >= 0.0) {
+            return bad(format!("noise_sigma {} must be >= 0", self.noise_sigma));
+        }
+        let l = &self.lighting;
+        if !(l.brightness.is_finite() && l.brightness > 0.0)
+            || l.tint.iter().chain(&l.gradient).any(|v| !v.is_finite())
+        {
+            return bad(format!("lighting {l:?} must be finite with brightness > 0"));
+        }
+        Ok(())
+    }
+}
+
+/// Margin of the rendered texture, pixels: the largest displacement the
+/// model can sample from outside the image.
+const TEXTURE_MARGIN: usize = 32;
+
+/// The synthetic sensor. Frames are rendered on demand in virtual time:
+/// frame `k` is captured at `phase_ns + k / rate_hz`, and [`read_into`]
+/// returns at once (simulations own the clock).
+///
+/// [`read_into`]: TactileSensor::read_into
+pub struct SyntheticGelSlim {
+    config: SyntheticConfig,
+    texture: Texture,
+    load: ContactLoad,
+    /// Sequence number of the next frame.
+    next_seq: u64,
+}
+
+impl SyntheticGelSlim {
+    /// Builds the sensor (renders its texture once).
+    ///
+    /// Errors: a configuration value out of range ([`crate::ErrorKind::InvalidArgument`]).
+    pub fn new(config: SyntheticConfig) -> Result<Self> {
+        config.validate()?;
+        let texture = Texture::new(config.rows, config.cols, TEXTURE_MARGIN, config.seed);
+        Ok(SyntheticGelSlim {
+            config,
+            texture,
+            load: ContactLoad::default(),
+            next_seq: 0,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &SyntheticConfig {
+        &self.config
+    }
+
+    /// The load the next frames show, in the sensor's own frame.
+    pub fn load(&self) -> ContactLoad {
+        self.load
+    }
+
+    /// Sets the load in the sensor's own frame.
+    pub fn set_load(&mut self, load: ContactLoad) {
+        self.load = load;
+    }
+
+    /// Sets the load from a finger load in the tool frame, through this
+    /// sensor's mounting.
+    pub fn set_finger_load(&mut self, load: &FingerLoad) {
+        self.load = self.config.mounting.to_sensor(load);
+    }
+
+    /// Capture time of frame `seq`, nanoseconds.
+    pub fn capture_time_ns(&self, seq: u64) -> u64 {
+        self.config.phase_ns + (seq as f64 * 1e9 / self.config.rate_hz).round() as u64
+    }
+
+    /// Renders the image the sensor sees under `load` for frame `seq` into
+    /// `out` (`rows × cols × 3` RGB bytes).
+    ///
+    /// Errors: `out` has the wrong length ([`crate::ErrorKind::Shape`]).
+    pub fn render(&self, load: &ContactLoad, seq: u64, out: &mut [u8]) -> Result<()> {
+        let c = &self.config;
+        if out.len() != c.rows * c.cols * 3 {
+            return Err(Error::shape(
+                "synthetic render buffer",
+                format!("{} bytes ({}x{}x3)", c.rows * c.cols * 3, c.rows, c.cols),
+                format!("{} bytes", out.len()),
+            ));
+        }
+        // One noise stream per frame, so frames are reproducible on their own.
+        let mut rng = ChaCha8Rng::seed_from_u64(c.seed ^ seq.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        let light = &c.lighting;
+        let brighten = c.gain.brightness_per_n * load.normal;
+        let (inv_cols, inv_rows) = (1.0 / c.cols as f32, 1.0 / c.rows as f32);
+        for y in 0..c.rows {
+            let gy = light.gradient[1] * (y as f32 * inv_rows - 0.5);
+            for x in 0..c.cols {
+                let p = [x as f64, y as f64];
+                let q = c.patch.source_of(&c.gain, load, p);
+                let texel = self.texture.sample(q[0], q[1]);
+                let gx = light.gradient[0] * (x as f32 * inv_cols - 0.5);
+                let gain = light.brightness
+                    * (1.0 + gx + gy)
+                    * (1.0 + (brighten * c.patch.weight(q)) as f32)
+                    * 255.0;
+                let px = &mut out[(y * c.cols + x) * 3..(y * c.cols + x) * 3 + 3];
+                for ch in 0..3 {
+                    let noise = if c.noise_sigma > 0.0 {
+                        let z: f32 = StandardNormal.sample(&mut rng);
+                        c.noise_sigma * z
+                    } else {
+                        0.0
+                    };
+                    let v = texel[ch] * light.tint[ch] * gain + noise;
+                    px[ch] = v.round().clamp(0.0, 255.0) as u8;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The true dense flow from the image under `base` to the image under
+    /// `current`, at every base-image pixel: `[y][x][dx, dy]` pixels, the
+    /// layout of the Farneback output.
+    ///
+    /// The material at base pixel `p` rests at `q` with `q + d₀(q) = p`; under
+    /// the current load it sits at `q + d₁(q)`, so the flow is `d₁(q) − d₀(q)`.
+    pub fn true_flow(&self, base: &ContactLoad, current: &ContactLoad) -> Vec<f32> {
+        let c = &self.config;
+        let mut flow = vec![0.0f32; c.rows * c.cols * 2];
+        for y in 0..c.rows {
+            for x in 0..c.cols {
+                let q = c.patch.source_of(&c.gain, base, [x as f64, y as f64]);
+                let d0 = c.patch.displacement(&c.gain, base, q);
+                let d1 = c.patch.displacement(&c.gain, current, q);
+                let i = (y * c.cols + x) * 2;
+                flow[i] = (d1[0] - d0[0]) as f32;
+                flow[i + 1] = (d1[1] - d0[1]) as f32;
+            }
+        }
+        flow
+    }
+}
+
+impl TactileSensor for SyntheticGelSlim {
+    fn id(&self) -> SensorId {
+        self.config.id
+    }
+
+    fn image_size(&self) -> (usize, usize) {
+        (self.config.rows, self.config.cols)
+    }
+
+    fn read_into(&mut self, frame: &mut Frame) -> Result<()> {
+        let c = &self.config;
+        frame
+            .image
+            .check_size("synthetic frame buffer", c.rows, c.cols)?;
+        let mut seq = self.next_seq;
+        if let Some(n) = c.drop_every {
+            // Frames n-1, 2n-1, ... are lost.
+            if (seq + 1) % n.get() == 0 {
+                seq += 1;
+            }
+        }
+        self.next_seq = seq + 1;
+        frame.sensor = c.id;
+        frame.seq = seq;
+        frame.capture_ns = self.capture_time_ns(seq);
+        frame.receive_ns = frame.capture_ns + c.latency_ns;
+        let load = self.load;
+        self.render(&load, seq, frame.image.as_bytes_mut())
+    }
+}
+
+/// Splits a wrench on the grasped object between two synthetic sensors
+/// (left, right) through each one's mounting.
+pub fn apply_wrench(
+    left: &mut SyntheticGelSlim,
+    right: &mut SyntheticGelSlim,
+    grasp: &Grasp,
+    wrench: &Wrench,
+) {
+    let [l, r] = grasp.finger_loads(wrench);
+    left.set_finger_load(&l);
+    right.set_finger_load(&r);
+}
