@@ -1,0 +1,47 @@
+//! `tactile`: the libtactile command-line tool. Thin: it parses arguments,
+//! calls the SDK and prints results; other tools call it and read its JSON.
+
+mod bench;
+mod demo;
+mod hhd;
+mod output;
+mod shear;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// libtactile: tactile shear fields, their natural Helmholtz-Hodge
+/// decomposition, and the pipeline that turns GelSlim images into them.
+#[derive(Parser)]
+#[command(name = "tactile", version, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    Hhd(hhd::Args),
+    Shear(shear::Args),
+    Bench(bench::Args),
+    Demo(demo::Args),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Hhd(args) => hhd::run(&args),
+        Command::Shear(args) => shear::run(&args),
+        Command::Bench(args) => bench::run(&args),
+        Command::Demo(args) => demo::run(&args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            // One line: the context chain joined, as `tactile: error: ...`.
+            eprintln!("tactile: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
