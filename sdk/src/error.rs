@@ -26,6 +26,12 @@ pub enum ErrorKind {
     Unsynchronised,
     /// Perception was asked for a field before a base (undeformed) frame was set.
     NotTared,
+    /// A policy model breaks the model contract.
+    Model,
+    /// The ONNX Runtime library could not be found, loaded or run.
+    Runtime,
+    /// A computation produced NaN or infinity where a number was required.
+    NonFinite,
     /// An internal invariant broke (a worker thread died); the object is unusable.
     Internal,
 }
@@ -97,6 +103,28 @@ pub enum Error {
         /// The side without a base frame.
         side: &'static str,
     },
+    /// A policy model breaks the contract.
+    #[error("model {model}: {field}: {reason}")]
+    Model {
+        /// The model (its path).
+        model: String,
+        /// The offending field (a metadata key, `input shape`, ...).
+        field: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// ONNX Runtime could not be found, loaded or run.
+    #[error("ONNX Runtime: {reason}")]
+    Runtime {
+        /// What went wrong, with where it looked.
+        reason: String,
+    },
+    /// A value that must be finite was not.
+    #[error("non-finite {what}")]
+    NonFinite {
+        /// What was not finite.
+        what: &'static str,
+    },
     /// An internal invariant broke.
     #[error("internal error: {0}")]
     Internal(&'static str),
@@ -109,6 +137,9 @@ impl Error {
             Error::InvalidArgument { .. } => ErrorKind::InvalidArgument,
             Error::Shape { .. } => ErrorKind::Shape,
             Error::Io { .. } => ErrorKind::Io,
+            Error::Model { .. } => ErrorKind::Model,
+            Error::Runtime { .. } => ErrorKind::Runtime,
+            Error::NonFinite { .. } => ErrorKind::NonFinite,
             Error::Decode { .. } => ErrorKind::Decode,
             Error::Sensor { .. } => ErrorKind::Sensor,
             Error::Unsynchronised { .. } => ErrorKind::Unsynchronised,

@@ -11,6 +11,8 @@
 //!   ground truth.
 //! - [`perception`]: flow → grid → HHD → representation tensor, allocation
 //!   free once warm.
+//! - [`policy`]: the [`policy::Policy`] trait and the ONNX Runtime policy with
+//!   its model-contract checks.
 //! - [`image_io`]: PNG in and out, sample pairs on disk.
 //! - [`bench`]: stage latencies, as `tactile bench` reports them.
 //!
@@ -23,6 +25,7 @@ pub mod error;
 pub mod frame;
 pub mod image_io;
 pub mod perception;
+pub mod policy;
 pub mod sensor;
 
 pub use error::{Error, ErrorKind, Result};

@@ -1,0 +1,38 @@
+//! Policies: from a tactile tensor to an end-effector velocity.
+//!
+//! A [`Policy`] maps one tensor in the layout of its representation to a
+//! velocity `[vx, vy, vz]` in metres per second in the tool frame. The ONNX
+//! Runtime implementation ([`OnnxPolicy`]) checks the model contract of
+//! DESIGN.md §3 at load ([`ModelContract`]) and refuses a model that does
+//! not fit the pipeline it will be fed by, naming the field.
+
+mod contract;
+mod model_builder;
+mod onnx;
+pub mod onnx_proto;
+
+pub use contract::{INPUT_NAME, ModelContract, ModelMetadata, OUTPUT_NAME, metadata_keys};
+pub use model_builder::{ModelBuilder, mlp_model};
+pub use onnx::{OnnxOptions, OnnxPolicy, find_onnxruntime};
+
+use crate::error::Result;
+use crate::perception::Tensor;
+
+/// A velocity in the tool frame, m/s.
+pub type Velocity = [f32; 3];
+
+/// Turns tactile tensors into tool-frame velocities.
+pub trait Policy: Send {
+    /// The contract the policy was loaded with.
+    fn contract(&self) -> &ModelContract;
+
+    /// One inference. The tensor's shape must be the contract's.
+    ///
+    /// Errors: wrong shape ([`crate::ErrorKind::Shape`]); the runtime failed;
+    /// a non-finite velocity ([`crate::ErrorKind::NonFinite`]), never
+    /// returned as a velocity.
+    fn infer(&mut self, tactile: &Tensor) -> Result<Velocity>;
+
+    /// Inference on `n` tensors stored one after the other (offline use).
+    fn infer_batch(&mut self, tensors: &[f32], n: usize) -> Result<Vec<Velocity>>;
+}

@@ -1,0 +1,272 @@
+//! The ONNX Runtime policy, through `ort` with the library loaded at run
+//! time (the setup script puts it in `.deps/`).
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use ort::session::Session;
+use ort::value::{TensorElementType, TensorRef, ValueType};
+use prost::Message;
+
+use super::contract::{ModelContract, Port};
+use super::onnx_proto::{FLOAT, ModelProto};
+use super::{Policy, Velocity};
+use crate::error::{Error, Result};
+use crate::perception::{PipelineConfig, Tensor};
+
+/// Where the setup script installs the library, in a checkout.
+const SETUP_LIBRARY: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../.deps/onnxruntime/lib/libonnxruntime.so"
+);
+
+/// How to run a model.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct OnnxOptions {
+    /// The ONNX Runtime shared library; `None` looks in `ORT_DYLIB_PATH`,
+    /// then in the folder the setup script fills.
+    pub library: Option<PathBuf>,
+    /// Threads inside one operator. 1 keeps the control path predictable.
+    pub intra_threads: usize,
+}
+
+impl Default for OnnxOptions {
+    fn default() -> Self {
+        OnnxOptions {
+            library: None,
+            intra_threads: 1,
+        }
+    }
+}
+
+/// Finds the ONNX Runtime library: `configured`, then `ORT_DYLIB_PATH`,
+/// then the setup script's folder.
+///
+/// Errors: none of them exists ([`crate::ErrorKind::Runtime`]), saying
+/// where it looked.
+pub fn find_onnxruntime(configured: Option<&Path>) -> Result<PathBuf> {
+    let mut looked = Vec::new();
+    let env = std::env::var_os("ORT_DYLIB_PATH").map(PathBuf::from);
+    let candidates = [
+        configured.map(|p| ("configuration", p.to_path_buf())),
+        env.map(|p| ("ORT_DYLIB_PATH", p)),
+        Some(("setup folder", PathBuf::from(SETUP_LIBRARY))),
+    ];
+    for (source, path) in candidates.into_iter().flatten() {
+        if path.is_file() {
+            return Ok(path);
+        }
+        looked.push(format!("{source}: {}", path.display()));
+    }
+    Err(Error::Runtime {
+        reason: format!(
+            "ONNX Runtime library not found (looked in {}); run scripts/setup.sh or set ORT_DYLIB_PATH",
+            looked.join("; ")
+        ),
+    })
+}
+
+/// The process's ONNX Runtime environment. ONNX Runtime allows one per
+/// process: the library of the first successful load is the one used.
+fn environment(library: &Path) -> Result<&'static ort::environment::Environment> {
+    static ENV: OnceLock<std::result::Result<ort::environment::Environment, String>> =
+        OnceLock::new();
+    ENV.get_or_init(|| {
+        ort::init_from(library)
+            .map_err(|e| format!("cannot load {}: {e}", library.display()))?
+            .with_name("libtactile")
+            .build()
+            .map_err(|e| format!("cannot start ONNX Runtime from {}: {e}", library.display()))
+    })
+    .as_ref()
+    .map_err(|reason| Error::Runtime {
+        reason: reason.clone(),
+    })
+}
+
+/// A policy run by ONNX Runtime.
+pub struct OnnxPolicy {
+    session: Session,
+    contract: ModelContract,
+    model: String,
+}
+
+impl OnnxPolicy {
+    /// Loads `path`, checks its contract against `pipeline`, and warms it
+    /// up with one inference on zeros.
+    ///
+    /// Errors: the library or the file cannot be loaded
+    /// ([`crate::ErrorKind::Runtime`], [`crate::ErrorKind::Io`]); the model
+    /// breaks the contract ([`crate::ErrorKind::Model`], naming the field);
+    /// the warm-up output is not finite.
+    pub fn load(
+        path: impl AsRef<Path>,
+        pipeline: &PipelineConfig,
+        options: &OnnxOptions,
+    ) -> Result<Self> {
+        let path = path.as_ref();
+        let model = path.display().to_string();
+        let bytes = std::fs::read(path).map_err(|error| Error::Io {
+            path: path.to_owned(),
+            error,
+        })?;
+        Self::from_bytes(&model, &bytes, pipeline, options)
+    }
+
+    /// As [`OnnxPolicy::load`], from the model's bytes; `model` names it in errors.
+    pub fn from_bytes(
+        model: &str,
+        bytes: &[u8],
+        pipeline: &PipelineConfig,
+        options: &OnnxOptions,
+    ) -> Result<Self> {
+        let refuse = |field: &str, reason: String| Error::Model {
+            model: model.to_string(),
+            field: field.to_string(),
+            reason,
+        };
+        if options.intra_threads == 0 {
+            return Err(Error::invalid(
+                "intra_threads",
+                "must be at least 1".to_string(),
+            ));
+        }
+        // Our own decoding catches what the runtime would only show as NaN
+        // at run time: non-finite weights.
+        let proto = ModelProto::decode(bytes)
+            .map_err(|e| refuse("file", format!("not an ONNX model: {e}")))?;
+        if let Some(graph) = &proto.graph {
+            for init in &graph.initializer {
+                let bad = if init.data_type == FLOAT {
+                    init.float_data.iter().any(|v| !v.is_finite())
+                        || init
+                            .raw_data
+                            .chunks_exact(4)
+                            .any(|b| !f32::from_le_bytes([b[0], b[1], b[2], b[3]]).is_finite())
+                } else {
+                    false
+                };
+                if bad {
+                    return Err(refuse(
+                        &format!("initializer {}", init.name),
+                        "contains NaN or infinite weights".into(),
+                    ));
+                }
+            }
+        }
+        let library = find_onnxruntime(options.library.as_deref())?;
+        let env = environment(&library)?;
+        let runtime = |what: &str, e: ort::Error| Error::Runtime {
+            reason: format!("{model}: {what}: {e}"),
+        };
+        let session = Session::builder(env)
+            .map_err(|e| runtime("session builder", e))?
+            .with_intra_threads(options.intra_threads)
+            .map_err(|e| runtime("intra-op threads", e.into()))?
+            .with_inter_threads(1)
+            .map_err(|e| runtime("inter-op threads", e.into()))?
+            .commit_from_memory(bytes)
+            .map_err(|e| refuse("file", format!("ONNX Runtime cannot load it: {e}")))?;
+        let port = |o: &ort::value::Outlet| match o.dtype() {
+            ValueType::Tensor { ty, shape, .. } => Port {
+                name: o.name().to_string(),
+                is_f32: *ty == TensorElementType::Float32,
+                dims: shape.to_vec(),
+            },
+            _ => Port {
+                name: o.name().to_string(),
+                is_f32: false,
+                dims: vec![],
+            },
+        };
+        let inputs: Vec<Port> = session.inputs().iter().map(port).collect();
+        let outputs: Vec<Port> = session.outputs().iter().map(port).collect();
+        let meta = session.metadata().map_err(|e| runtime("metadata", e))?;
+        let mut metadata = HashMap::new();
+        for key in super::metadata_keys() {
+            if let Some(value) = meta.custom(key) {
+                metadata.insert(key.to_string(), value);
+            }
+        }
+        drop(meta);
+        let contract = ModelContract::check(model, &inputs, &outputs, &metadata, pipeline)?;
+        let mut policy = OnnxPolicy {
+            session,
+            contract,
+            model: model.to_string(),
+        };
+        let zeros = Tensor::zeros(policy.contract.input_shape);
+        policy.infer(&zeros).map_err(|e| match e {
+            Error::NonFinite { .. } => refuse(
+                "weights",
+                "the warm-up inference on zeros gave a non-finite velocity".into(),
+            ),
+            other => other,
+        })?;
+        Ok(policy)
+    }
+
+    fn run(&mut self, data: &[f32], n: usize, out: &mut Vec<Velocity>) -> Result<()> {
+        let [c, h, w] = self.contract.input_shape;
+        let model = &self.model;
+        let runtime = |e: ort::Error| Error::Runtime {
+            reason: format!("{model}: inference: {e}"),
+        };
+        let input = TensorRef::from_array_view(([n, c, h, w], data)).map_err(runtime)?;
+        let outputs = self
+            .session
+            .run(ort::inputs![super::INPUT_NAME => input])
+            .map_err(runtime)?;
+        let (shape, values) = outputs[super::OUTPUT_NAME]
+            .try_extract_tensor::<f32>()
+            .map_err(runtime)?;
+        if **shape != [n as i64, 3] {
+            return Err(Error::shape(
+                "policy output",
+                format!("[{n}, 3]"),
+                format!("{:?}", &**shape),
+            ));
+        }
+        if values.iter().any(|v| !v.is_finite()) {
+            return Err(Error::NonFinite {
+                what: "policy velocity",
+            });
+        }
+        out.extend(values.chunks_exact(3).map(|v| [v[0], v[1], v[2]]));
+        Ok(())
+    }
+}
+
+impl Policy for OnnxPolicy {
+    fn contract(&self) -> &ModelContract {
+        &self.contract
+    }
+
+    fn infer(&mut self, tactile: &Tensor) -> Result<Velocity> {
+        if tactile.shape() != self.contract.input_shape {
+            return Err(Error::shape(
+                "policy input",
+                format!("{:?}", self.contract.input_shape),
+                format!("{:?}", tactile.shape()),
+            ));
+        }
+        let mut out = Vec::with_capacity(1);
+        self.run(tactile.as_slice(), 1, &mut out)?;
+        out.pop().ok_or(Error::Internal("policy gave no velocity"))
+    }
+
+    fn infer_batch(&mut self, tensors: &[f32], n: usize) -> Result<Vec<Velocity>> {
+        let len = self.contract.input_len();
+        if n == 0 || tensors.len() != n * len {
+            return Err(Error::shape(
+                "policy batch",
+                format!("{n} x {len} values (n >= 1)"),
+                format!("{} values", tensors.len()),
+            ));
+        }
+        let mut out = Vec::with_capacity(n);
+        self.run(tensors, n, &mut out)?;
+        Ok(out)
+    }
+}

@@ -1,0 +1,285 @@
+//! The ONNX Runtime policy on real models written by the SDK's model
+//! builder, with weights that make the expected output computable here.
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use tactile::ErrorKind;
+use tactile::perception::{Mode, PipelineConfig, Representation, Tensor};
+use tactile::policy::{ModelBuilder, ModelMetadata, OnnxOptions, OnnxPolicy, Policy, mlp_model};
+
+fn card() -> serde_json::Value {
+    serde_json::json!({"architecture": "test", "seed": 1})
+}
+
+fn hhd_config() -> PipelineConfig {
+    PipelineConfig::default()
+}
+
+fn random(rng: &mut ChaCha8Rng, n: usize, scale: f32) -> Vec<f32> {
+    (0..n).map(|_| rng.random_range(-scale..scale)).collect()
+}
+
+fn load(bytes: &[u8], config: &PipelineConfig) -> tactile::Result<OnnxPolicy> {
+    OnnxPolicy::from_bytes("test.onnx", bytes, config, &OnnxOptions::default())
+}
+
+/// `W x + b` in f64, `w` row-major `[out][in]`.
+fn dense(w: &[f32], b: &[f32], x: &[f64]) -> Vec<f64> {
+    b.iter()
+        .enumerate()
+        .map(|(o, &bo)| {
+            f64::from(bo)
+                + w[o * x.len()..(o + 1) * x.len()]
+                    .iter()
+                    .zip(x)
+                    .map(|(&wi, &xi)| f64::from(wi) * xi)
+                    .sum::<f64>()
+        })
+        .collect()
+}
+
+#[test]
+fn a_linear_model_computes_w_x_plus_b() {
+    let config = hhd_config();
+    let n = 8 * 13 * 18;
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let (w, b) = (random(&mut rng, 3 * n, 0.01), random(&mut rng, 3, 0.1));
+    let bytes = mlp_model(
+        [8, 13, 18],
+        &ModelMetadata::for_pipeline(&config, &card()),
+        &[(w.clone(), b.clone())],
+    );
+    let mut policy = load(&bytes, &config).unwrap();
+    assert_eq!(policy.contract().input_shape, [8, 13, 18]);
+    assert_eq!(policy.contract().model_card["architecture"], "test");
+    for _ in 0..3 {
+        let x = random(&mut rng, n, 3.0);
+        let want = dense(&w, &b, &x.iter().map(|&v| f64::from(v)).collect::<Vec<_>>());
+        let got = policy
+            .infer(&Tensor::from_vec([8, 13, 18], x).unwrap())
+            .unwrap();
+        for k in 0..3 {
+            assert!(
+                (f64::from(got[k]) - want[k]).abs() < 1e-5,
+                "component {k}: {} vs {}",
+                got[k],
+                want[k]
+            );
+        }
+    }
+}
+
+#[test]
+fn an_mlp_with_relu_matches_a_hand_computation_single_and_batched() {
+    let config = PipelineConfig {
+        representation: Representation::ShearField,
+        ..PipelineConfig::default()
+    };
+    let n = 4 * 13 * 18;
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let layers = vec![
+        (random(&mut rng, 16 * n, 0.05), random(&mut rng, 16, 0.1)),
+        (random(&mut rng, 16 * 16, 0.3), random(&mut rng, 16, 0.1)),
+        (random(&mut rng, 3 * 16, 0.3), random(&mut rng, 3, 0.1)),
+    ];
+    let bytes = mlp_model(
+        [4, 13, 18],
+        &ModelMetadata::for_pipeline(&config, &card()),
+        &layers,
+    );
+    let mut policy = load(&bytes, &config).unwrap();
+    let forward = |x: &[f32]| {
+        let mut h: Vec<f64> = x.iter().map(|&v| f64::from(v)).collect();
+        for (i, (w, b)) in layers.iter().enumerate() {
+            h = dense(w, b, &h);
+            if i + 1 < layers.len() {
+                h.iter_mut().for_each(|v| *v = v.max(0.0));
+            }
+        }
+        h
+    };
+    let batch: Vec<f32> = random(&mut rng, 5 * n, 2.0);
+    let got = policy.infer_batch(&batch, 5).unwrap();
+    assert_eq!(got.len(), 5);
+    for (i, v) in got.iter().enumerate() {
+        let x = &batch[i * n..(i + 1) * n];
+        let want = forward(x);
+        let single = policy
+            .infer(&Tensor::from_vec([4, 13, 18], x.to_vec()).unwrap())
+            .unwrap();
+        for k in 0..3 {
+            assert!(
+                (f64::from(v[k]) - want[k]).abs() < 1e-5,
+                "batch {i} component {k}"
+            );
+            assert!((single[k] - v[k]).abs() < 1e-6, "single and batched agree");
+        }
+    }
+    let err = policy.infer_batch(&batch[..n + 1], 1).unwrap_err();
+    assert_eq!(err.kind(), ErrorKind::Shape);
+    let err = policy.infer(&Tensor::zeros([8, 13, 18])).unwrap_err();
+    assert_eq!(err.kind(), ErrorKind::Shape);
+}
+
+/// A model for `config` with one layer, then `edit` applied.
+fn model_with(
+    config: &PipelineConfig,
+    shape: [usize; 3],
+    edit: impl FnOnce(&mut ModelBuilder),
+) -> Vec<u8> {
+    let n: usize = shape.iter().product();
+    let mut b = ModelBuilder::new(shape, &ModelMetadata::for_pipeline(config, &card()));
+    edit(&mut b);
+    let x = b.input();
+    let x = b.flatten(&x);
+    let x = b.dense(&x, &vec![0.001; 3 * n], &[0.0; 3]);
+    b.finish(&x)
+}
+
+fn refusal(bytes: &[u8], config: &PipelineConfig) -> String {
+    let err = load(bytes, config)
+        .err()
+        .expect("the model must be refused");
+    assert_eq!(err.kind(), ErrorKind::Model, "{err}");
+    err.to_string()
+}
+
+#[test]
+fn every_broken_contract_is_refused_with_its_own_message() {
+    let config = hhd_config();
+    let mut messages = Vec::new();
+    // Wrong input shape: an SF-shaped input under HHD metadata.
+    let m = refusal(&model_with(&config, [4, 13, 18], |_| {}), &config);
+    assert!(
+        m.contains("input shape") && m.contains("[N, 8, 13, 18]"),
+        "{m}"
+    );
+    messages.push(m);
+    // Each required key missing.
+    for key in tactile::policy::metadata_keys() {
+        let m = refusal(
+            &model_with(&config, [8, 13, 18], |b| {
+                b.set_metadata(key, None);
+            }),
+            &config,
+        );
+        assert!(m.contains(key) && m.contains("missing"), "{m}");
+        messages.push(m);
+    }
+    // Another representation than the pipeline's.
+    let sf = PipelineConfig {
+        representation: Representation::ShearField,
+        ..config
+    };
+    let m = refusal(&model_with(&sf, [4, 13, 18], |_| {}), &config);
+    assert!(
+        m.contains("tactile.representation") && m.contains("\"sf\""),
+        "{m}"
+    );
+    messages.push(m);
+    // Another preprocessing than the pipeline's mode.
+    let fast = PipelineConfig {
+        mode: Mode::Fast,
+        ..config
+    };
+    let m = refusal(&model_with(&fast, [8, 13, 18], |_| {}), &config);
+    assert!(
+        m.contains("tactile.preprocessing") && m.contains("\"fast\""),
+        "{m}"
+    );
+    messages.push(m);
+    // An unknown preprocessing name, another grid, other units.
+    let m = refusal(
+        &model_with(&config, [8, 13, 18], |b| {
+            b.set_metadata("tactile.preprocessing", Some("opencv-gpu"));
+        }),
+        &config,
+    );
+    assert!(m.contains("not a perception mode"), "{m}");
+    messages.push(m);
+    let m = refusal(
+        &model_with(&config, [8, 13, 18], |b| {
+            b.set_metadata("tactile.grid", Some("12x18"));
+        }),
+        &config,
+    );
+    assert!(m.contains("tactile.grid"), "{m}");
+    messages.push(m);
+    let m = refusal(
+        &model_with(&config, [8, 13, 18], |b| {
+            b.set_metadata("tactile.velocity_units", Some("mm/s"));
+        }),
+        &config,
+    );
+    assert!(m.contains("tactile.velocity_units"), "{m}");
+    messages.push(m);
+    let m = refusal(
+        &model_with(&config, [8, 13, 18], |b| {
+            b.set_metadata("tactile.model_card", Some("{oops"));
+        }),
+        &config,
+    );
+    assert!(m.contains("tactile.model_card"), "{m}");
+    messages.push(m);
+    // NaN weights.
+    let n = 8 * 13 * 18;
+    let mut w = vec![0.001f32; 3 * n];
+    w[17] = f32::NAN;
+    let bytes = mlp_model(
+        [8, 13, 18],
+        &ModelMetadata::for_pipeline(&config, &card()),
+        &[(w, vec![0.0; 3])],
+    );
+    let m = refusal(&bytes, &config);
+    assert!(m.contains("initializer") && m.contains("NaN"), "{m}");
+    messages.push(m);
+    // Not a model at all.
+    let m = refusal(b"definitely not protobuf \xff\xff\xff", &config);
+    assert!(m.contains("file"), "{m}");
+    messages.push(m);
+    // Every message is distinct: each names its own field.
+    let mut unique = messages.clone();
+    unique.sort();
+    unique.dedup();
+    assert_eq!(unique.len(), messages.len(), "{messages:#?}");
+}
+
+#[test]
+fn a_non_finite_velocity_is_an_error_not_a_velocity() {
+    // sqrt(W x + b) is finite at the zero warm-up input and NaN once W x + b < 0.
+    let config = hhd_config();
+    let n = 8 * 13 * 18;
+    let mut b = ModelBuilder::new([8, 13, 18], &ModelMetadata::for_pipeline(&config, &card()));
+    let x = b.input();
+    let x = b.flatten(&x);
+    let x = b.dense(&x, &vec![0.01; 3 * n], &[0.5; 3]);
+    let x = b.node("Sqrt", &[&x], vec![]);
+    let mut policy = load(&b.finish(&x), &config).unwrap();
+    let ok = policy
+        .infer(&Tensor::from_vec([8, 13, 18], vec![0.1; n]).unwrap())
+        .unwrap();
+    assert!((ok[0] - (0.5f32 + 0.01 * 0.1 * n as f32).sqrt()).abs() < 1e-5);
+    let err = policy
+        .infer(&Tensor::from_vec([8, 13, 18], vec![-1.0; n]).unwrap())
+        .unwrap_err();
+    assert_eq!(err.kind(), ErrorKind::NonFinite, "{err}");
+}
+
+#[test]
+fn the_library_is_found_from_configuration_first() {
+    let found = tactile::policy::find_onnxruntime(None).unwrap();
+    assert!(found.is_file());
+    assert_eq!(
+        tactile::policy::find_onnxruntime(Some(&found)).unwrap(),
+        found
+    );
+    let err = OnnxPolicy::load(
+        "/nonexistent/model.onnx",
+        &hhd_config(),
+        &OnnxOptions::default(),
+    )
+    .err()
+    .unwrap();
+    assert_eq!(err.kind(), ErrorKind::Io);
+    assert!(err.to_string().contains("/nonexistent/model.onnx"));
+}
