@@ -80,8 +80,13 @@ fn check(mode: Mode, representation: Representation, parallel: bool) {
         pipeline.process(&l.image, &r.image).unwrap();
     }
     let before = ALLOCATIONS.load(Ordering::SeqCst);
-    let ticks = 20;
-    for _ in 0..ticks {
+    let ticks = 40;
+    for k in 0..ticks {
+        // Some ticks with the caller late, so both sides of the hand-over
+        // take their blocking paths (std's channels allocated there once).
+        if k % 4 == 0 {
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
         pipeline.process(&l.image, &r.image).unwrap();
     }
     let during = ALLOCATIONS.load(Ordering::SeqCst) - before;
