@@ -5,6 +5,7 @@ mod bench;
 mod demo;
 mod hhd;
 mod output;
+mod policy;
 mod shear;
 
 use std::process::ExitCode;
@@ -26,6 +27,7 @@ enum Command {
     Shear(shear::Args),
     Bench(bench::Args),
     Demo(demo::Args),
+    Policy(policy::Args),
 }
 
 fn main() -> ExitCode {
@@ -35,6 +37,7 @@ fn main() -> ExitCode {
         Command::Shear(args) => shear::run(&args),
         Command::Bench(args) => bench::run(&args),
         Command::Demo(args) => demo::run(&args),
+        Command::Policy(args) => policy::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

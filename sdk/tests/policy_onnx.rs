@@ -283,3 +283,107 @@ fn the_library_is_found_from_configuration_first() {
     assert_eq!(err.kind(), ErrorKind::Io);
     assert!(err.to_string().contains("/nonexistent/model.onnx"));
 }
+
+/// The paper's SFE+MLP in f64 from its weights: each channel's flattened
+/// field through its own dense layer and ReLU, the features concatenated
+/// channel by channel, then dense-ReLU-dense-ReLU-dense.
+fn sfe_mlp_forward(
+    weights: &tactile::policy::SfeMlpWeights,
+    shape: [usize; 3],
+    x: &[f32],
+) -> Vec<f64> {
+    let [c, h, w] = shape;
+    let plane = h * w;
+    let width = weights.encoder_width;
+    let mut features = Vec::with_capacity(c * width);
+    for ch in 0..c {
+        let field = &x[ch * plane..(ch + 1) * plane];
+        for k in 0..width {
+            let s: f64 = field
+                .iter()
+                .enumerate()
+                .map(|(p, &v)| {
+                    f64::from(weights.encoder[(ch * plane + p) * width + k]) * f64::from(v)
+                })
+                .sum();
+            features.push((s + f64::from(weights.encoder_bias[ch * width + k])).max(0.0));
+        }
+    }
+    let mut h = features;
+    for (i, (w, b)) in weights.layers.iter().enumerate() {
+        h = dense(w, b, &h);
+        if i + 1 < weights.layers.len() {
+            h.iter_mut().for_each(|v| *v = v.max(0.0));
+        }
+    }
+    h
+}
+
+#[test]
+fn the_sfe_mlp_model_matches_its_forward_pass_in_f64() {
+    use tactile::policy::{SFE_MLP_HIDDEN, SFE_WIDTH, SfeMlpWeights, sfe_mlp_model};
+    for config in [
+        hhd_config(),
+        PipelineConfig {
+            representation: Representation::ShearField,
+            ..hhd_config()
+        },
+    ] {
+        let shape = config.tensor_shape();
+        let [c, h, w] = shape;
+        let weights = SfeMlpWeights::random(shape, 21);
+        // The paper's sizes: 32 features per channel, then 256 → 256 → 3.
+        assert_eq!(weights.encoder.len(), c * h * w * SFE_WIDTH);
+        assert_eq!(weights.encoder_bias.len(), c * SFE_WIDTH);
+        let widths: Vec<(usize, usize)> = weights
+            .layers
+            .iter()
+            .map(|(w, b)| (w.len() / b.len(), b.len()))
+            .collect();
+        assert_eq!(
+            widths,
+            [
+                (c * SFE_WIDTH, SFE_MLP_HIDDEN),
+                (SFE_MLP_HIDDEN, SFE_MLP_HIDDEN),
+                (SFE_MLP_HIDDEN, 3)
+            ]
+        );
+        // Deterministic in the seed.
+        assert_eq!(weights, SfeMlpWeights::random(shape, 21));
+        assert_ne!(weights, SfeMlpWeights::random(shape, 22));
+        let bytes = sfe_mlp_model(
+            shape,
+            &ModelMetadata::for_pipeline(&config, &card()),
+            &weights,
+        );
+        let mut policy = load(&bytes, &config).unwrap();
+        assert_eq!(policy.contract().input_shape, shape);
+        let n = c * h * w;
+        let mut rng = ChaCha8Rng::seed_from_u64(23);
+        let batch = random(&mut rng, 4 * n, 3.0);
+        let batched = policy.infer_batch(&batch, 4).unwrap();
+        let mut largest = 0f64;
+        for (i, x) in batch.chunks_exact(n).enumerate() {
+            let want = sfe_mlp_forward(&weights, shape, x);
+            let got = policy
+                .infer(&Tensor::from_vec(shape, x.to_vec()).unwrap())
+                .unwrap();
+            for k in 0..3 {
+                assert!(
+                    (f64::from(got[k]) - want[k]).abs() < 1e-5,
+                    "{} input {i} component {k}: {} vs {}",
+                    config.representation.name(),
+                    got[k],
+                    want[k]
+                );
+                assert!(
+                    (batched[i][k] - got[k]).abs() < 1e-6,
+                    "batched and single agree"
+                );
+                largest = largest.max(want[k].abs());
+            }
+        }
+        // The comparison is not vacuous: the outputs are well away from zero.
+        assert!(largest > 1e-3, "outputs {largest} are too small to compare");
+    }
+}

@@ -12,8 +12,10 @@ mod onnx;
 pub mod onnx_proto;
 
 pub use contract::{INPUT_NAME, ModelContract, ModelMetadata, OUTPUT_NAME, metadata_keys};
-pub use model_builder::{ModelBuilder, mlp_model};
-pub use onnx::{OnnxOptions, OnnxPolicy, find_onnxruntime};
+pub use model_builder::{
+    ModelBuilder, SFE_MLP_HIDDEN, SFE_WIDTH, SfeMlpWeights, mlp_model, sfe_mlp_model,
+};
+pub use onnx::{OnnxOptions, OnnxPolicy, find_onnxruntime, read_metadata_props};
 
 use crate::error::Result;
 use crate::perception::Tensor;

@@ -197,3 +197,106 @@ pub fn mlp_model(
     }
     b.finish(&x)
 }
+
+/// Width of the scalar-field encoder's output per channel (the paper's SFE).
+pub const SFE_WIDTH: usize = 32;
+/// Width of the hidden layers of the MLP after the encoder.
+pub const SFE_MLP_HIDDEN: usize = 256;
+
+/// Weights of the paper's policy: a scalar-field encoder (SFE) that maps each
+/// of the `C` channels (an `H × W` scalar field, flattened) to
+/// [`SFE_WIDTH`] features with its own dense layer and a ReLU, then an MLP
+/// over the `C · SFE_WIDTH` features: `→ 256 → 256 → 3`, ReLU between the
+/// layers, none after the last.
+///
+/// Lengths must match the input shape the model is written for (as
+/// [`SfeMlpWeights::random`] makes them); a model written from mismatched
+/// weights is refused by ONNX Runtime when it is loaded.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SfeMlpWeights {
+    /// Encoder features per channel (the paper: [`SFE_WIDTH`]).
+    pub encoder_width: usize,
+    /// Encoder weights `[C][H·W][encoder_width]`, row-major: feature `k` of
+    /// channel `c` is `Σ_p x[c][p] · encoder[c][p][k] + encoder_bias[c][k]`.
+    pub encoder: Vec<f32>,
+    /// Encoder biases `[C][encoder_width]`.
+    pub encoder_bias: Vec<f32>,
+    /// The MLP: `(weight [out][in], bias [out])` per layer; the first takes
+    /// the `C · encoder_width` features in channel-major order, the last has
+    /// three outputs.
+    pub layers: Vec<(Vec<f32>, Vec<f32>)>,
+}
+
+impl SfeMlpWeights {
+    /// Deterministic random weights for `input_shape` `[C, H, W]` from
+    /// `seed` (ChaCha8): uniform with variance `1 / fan_in` (LeCun) so
+    /// activations keep their scale through the layers, small biases, and
+    /// the last layer scaled down by 10 so velocities come out at the scale
+    /// of centimetres per second for shear fields of a few pixels.
+    pub fn random(input_shape: [usize; 3], seed: u64) -> Self {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let [c, h, w] = input_shape;
+        let plane = h * w;
+        let mut uniform = |n: usize, bound: f32| -> Vec<f32> {
+            if bound > 0.0 {
+                (0..n).map(|_| rng.random_range(-bound..bound)).collect()
+            } else {
+                vec![0.0; n]
+            }
+        };
+        let lecun = |fan_in: usize| (3.0 / fan_in.max(1) as f32).sqrt();
+        let width = SFE_WIDTH;
+        let encoder = uniform(c * plane * width, lecun(plane));
+        let encoder_bias = uniform(c * width, 0.01);
+        let sizes = [c * width, SFE_MLP_HIDDEN, SFE_MLP_HIDDEN, 3];
+        let mut layers = Vec::with_capacity(3);
+        for (i, io) in sizes.windows(2).enumerate() {
+            let (fan_in, fan_out) = (io[0], io[1]);
+            let last = i + 2 == sizes.len();
+            let scale = if last { 0.1 } else { 1.0 };
+            let weight = uniform(fan_out * fan_in, scale * lecun(fan_in));
+            let bias = uniform(fan_out, if last { 0.001 } else { 0.01 });
+            layers.push((weight, bias));
+        }
+        SfeMlpWeights {
+            encoder_width: width,
+            encoder,
+            encoder_bias,
+            layers,
+        }
+    }
+}
+
+/// The paper's SFE+MLP policy as a contract model taking `[N, C, H, W]`.
+///
+/// The per-channel encoder is one batched matrix product: the input is
+/// reshaped to `[N, C, 1, H·W]`, multiplied by the `[C, H·W, width]`
+/// encoder weights (`MatMul` broadcasts over `N` and pairs channels),
+/// biased by `[C, 1, width]`, passed through ReLU and reshaped to
+/// `[N, C · width]`; the MLP follows as `Gemm` layers.
+pub fn sfe_mlp_model(
+    input_shape: [usize; 3],
+    metadata: &ModelMetadata,
+    weights: &SfeMlpWeights,
+) -> Vec<u8> {
+    let [c, h, w] = input_shape;
+    let plane = h * w;
+    let width = weights.encoder_width;
+    let mut b = ModelBuilder::new(input_shape, metadata);
+    let mut x = b.input();
+    x = b.reshape(&x, &[0, c as i64, 1, plane as i64]);
+    let enc = b.constant(&[c, plane, width], &weights.encoder);
+    x = b.node("MatMul", &[&x, &enc], vec![]);
+    let bias = b.constant(&[c, 1, width], &weights.encoder_bias);
+    x = b.node("Add", &[&x, &bias], vec![]);
+    x = b.relu(&x);
+    x = b.reshape(&x, &[0, (c * width) as i64]);
+    for (i, (wt, bias)) in weights.layers.iter().enumerate() {
+        x = b.dense(&x, wt, bias);
+        if i + 1 < weights.layers.len() {
+            x = b.relu(&x);
+        }
+    }
+    b.finish(&x)
+}

@@ -5,8 +5,8 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-use ort::session::Session;
-use ort::value::{TensorElementType, TensorRef, ValueType};
+use ort::session::{HasSelectedOutputs, OutputSelector, RunOptions, Session};
+use ort::value::{Tensor as OrtTensor, TensorElementType, TensorRef, ValueType};
 use prost::Message;
 
 use super::contract::{ModelContract, Port};
@@ -67,6 +67,25 @@ pub fn find_onnxruntime(configured: Option<&Path>) -> Result<PathBuf> {
     })
 }
 
+/// The metadata properties (`metadata_props`) a model file declares, as
+/// they are, without loading it into ONNX Runtime or checking them: what a
+/// tool needs to pick the pipeline to check the model against.
+///
+/// Errors: the bytes are not an ONNX model ([`crate::ErrorKind::Model`],
+/// field `file`).
+pub fn read_metadata_props(bytes: &[u8]) -> Result<HashMap<String, String>> {
+    let proto = ModelProto::decode(bytes).map_err(|e| Error::Model {
+        model: "model".into(),
+        field: "file".into(),
+        reason: format!("not an ONNX model: {e}"),
+    })?;
+    Ok(proto
+        .metadata_props
+        .into_iter()
+        .map(|p| (p.key, p.value))
+        .collect())
+}
+
 /// The process's ONNX Runtime environment. ONNX Runtime allows one per
 /// process: the library of the first successful load is the one used.
 fn environment(library: &Path) -> Result<&'static ort::environment::Environment> {
@@ -85,8 +104,39 @@ fn environment(library: &Path) -> Result<&'static ort::environment::Environment>
     })
 }
 
-/// A policy run by ONNX Runtime.
+/// The batch-1 path: an input and an output tensor owned by ONNX Runtime,
+/// made once at load, so a warm [`Policy::infer`] allocates nothing on the
+/// Rust heap.
+///
+/// Each call copies the input into `input`'s buffer and runs with `input`
+/// passed by reference and the output preallocated in `options`. Why this
+/// and not an `IoBinding`, and why it sees each call's data (ort
+/// 2.0.0-rc.15):
+/// - `input` is made by `Tensor::new`, so `ort` marks it upgradable and
+///   never clones it when it is passed (`IoBinding::bind_input` would not
+///   either: it copies only values built on borrowed memory). What
+///   `OrtRun` reads is `input`'s own buffer, which this call has just
+///   written.
+/// - `Session::run_binding` wraps every bound output in a new `Value` on
+///   each run (two `Arc` allocations), measured at 2 allocations per call;
+///   `run_with_options` with a preallocated output hands back the very
+///   value it was given (an `Arc` clone) and gathers its names and
+///   pointers in stack buffers, so nothing is allocated.
+/// - The preallocated output is passed to `OrtRun` as the fetch, which
+///   ONNX Runtime writes this run's result into; the test
+///   `policy_zero_alloc` checks 50 different inputs give their own outputs.
+struct Single {
+    /// `[1, C, H, W]`.
+    input: OrtTensor<f32>,
+    /// Selects `velocity`, preallocated as `[1, 3]`.
+    options: RunOptions<HasSelectedOutputs>,
+}
+
+/// A policy run by ONNX Runtime. A warm [`Policy::infer`] (batch 1) allocates
+/// nothing on the Rust heap; [`Policy::infer_batch`] allocates its tensors.
 pub struct OnnxPolicy {
+    // Declared before `session` so it is dropped first.
+    single: Single,
     session: Session,
     contract: ModelContract,
     model: String,
@@ -191,7 +241,20 @@ impl OnnxPolicy {
         }
         drop(meta);
         let contract = ModelContract::check(model, &inputs, &outputs, &metadata, pipeline)?;
+        let [c, h, w] = contract.input_shape;
+        let input = OrtTensor::<f32>::new(session.allocator(), [1, c, h, w])
+            .map_err(|e| runtime("input tensor", e))?;
+        let output = OrtTensor::<f32>::new(session.allocator(), [1usize, 3])
+            .map_err(|e| runtime("output tensor", e))?;
+        let options = RunOptions::new()
+            .map_err(|e| runtime("run options", e))?
+            .with_outputs(
+                OutputSelector::no_default()
+                    .with(super::OUTPUT_NAME)
+                    .preallocate(super::OUTPUT_NAME, output),
+            );
         let mut policy = OnnxPolicy {
+            single: Single { input, options },
             session,
             contract,
             model: model.to_string(),
@@ -251,9 +314,43 @@ impl Policy for OnnxPolicy {
                 format!("{:?}", tactile.shape()),
             ));
         }
-        let mut out = Vec::with_capacity(1);
-        self.run(tactile.as_slice(), 1, &mut out)?;
-        out.pop().ok_or(Error::Internal("policy gave no velocity"))
+        let model = &self.model;
+        let runtime = |e: ort::Error| Error::Runtime {
+            reason: format!("{model}: inference: {e}"),
+        };
+        let (_, data) = self
+            .single
+            .input
+            .try_extract_tensor_mut::<f32>()
+            .map_err(runtime)?;
+        if data.len() != tactile.as_slice().len() {
+            return Err(Error::Internal(
+                "the preallocated policy input has another length",
+            ));
+        }
+        data.copy_from_slice(tactile.as_slice());
+        let outputs = self
+            .session
+            .run_with_options(ort::inputs![&self.single.input], &self.single.options)
+            .map_err(runtime)?;
+        let output = outputs
+            .get(super::OUTPUT_NAME)
+            .ok_or(Error::Internal("policy gave no velocity"))?;
+        let (shape, values) = output.try_extract_tensor::<f32>().map_err(runtime)?;
+        let (true, &[vx, vy, vz]) = (**shape == [1, 3], values) else {
+            return Err(Error::shape(
+                "policy output",
+                "[1, 3]",
+                format!("{:?}", &**shape),
+            ));
+        };
+        let v = [vx, vy, vz];
+        if v.iter().any(|x| !x.is_finite()) {
+            return Err(Error::NonFinite {
+                what: "policy velocity",
+            });
+        }
+        Ok(v)
     }
 
     fn infer_batch(&mut self, tensors: &[f32], n: usize) -> Result<Vec<Velocity>> {
