@@ -6,6 +6,7 @@ mod demo;
 mod hhd;
 mod output;
 mod policy;
+mod run;
 mod shear;
 
 use std::process::ExitCode;
@@ -28,6 +29,7 @@ enum Command {
     Bench(bench::Args),
     Demo(demo::Args),
     Policy(policy::Args),
+    Run(run::Args),
 }
 
 fn main() -> ExitCode {
@@ -38,6 +40,7 @@ fn main() -> ExitCode {
         Command::Bench(args) => bench::run(&args),
         Command::Demo(args) => demo::run(&args),
         Command::Policy(args) => policy::run(&args),
+        Command::Run(args) => run::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

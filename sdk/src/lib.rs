@@ -13,6 +13,10 @@
 //!   free once warm.
 //! - [`policy`]: the [`policy::Policy`] trait and the ONNX Runtime policy with
 //!   its model-contract checks.
+//! - [`embodiment`]: the [`embodiment::Embodiment`] trait and simulated robots.
+//! - [`controller`]: the `TactileCompliance` controller: shaping, watchdog,
+//!   frames of reference, fixed-rate running.
+//! - [`sim`]: the closed-loop world (object, operator, synthetic sensors).
 //! - [`image_io`]: PNG in and out, sample pairs on disk.
 //! - [`bench`]: stage latencies, as `tactile bench` reports them.
 //!
@@ -21,11 +25,14 @@
 
 pub mod bench;
 pub mod clock;
+pub mod controller;
+pub mod embodiment;
 pub mod error;
 pub mod frame;
 pub mod image_io;
 pub mod perception;
 pub mod policy;
 pub mod sensor;
+pub mod sim;
 
 pub use error::{Error, ErrorKind, Result};

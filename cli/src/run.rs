@@ -1,0 +1,210 @@
+//! `tactile run`: a closed-loop run in the simulated world.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use nalgebra::Vector3;
+use serde::Serialize;
+use tactile::embodiment::profiles::Profile;
+use tactile::perception::{Mode, PipelineConfig, Representation};
+use tactile::policy::{OnnxOptions, OnnxPolicy};
+use tactile::sim::{
+    Fault, GoalSeeking, Operator, RunReport, WorldConfig, reference_policy_model, run_closed_loop,
+};
+
+use crate::output::{print_json, print_text};
+
+/// Closed loop in the simulated world: synthetic GelSlims on a simulated
+/// robot, perception, the policy and the TactileCompliance controller.
+///
+/// The operator either pushes with a constant force (--push, tool frame)
+/// or guides the object to a goal (--goal, base frame). Without --policy
+/// the reference policy is used: the viscous response v = F / B with
+/// B = 30 N s/m, read linearly off the synthetic sensor model.
+#[derive(clap::Args)]
+pub struct Args {
+    /// The robot: `sim:PROFILE` with PROFILE one of panda, gantry3d,
+    /// lbr_med, duaro1, lbr_med_viscous.
+    #[arg(long, value_name = "sim:PROFILE")]
+    embodiment: String,
+    /// The policy model (ONNX); its metadata picks the representation.
+    #[arg(long, value_name = "MODEL.onnx")]
+    policy: Option<PathBuf>,
+    /// Simulated seconds.
+    #[arg(long, default_value_t = 3.0)]
+    seconds: f64,
+    /// Constant push on the object, tool frame, newtons: FX,FY,FZ.
+    #[arg(
+        long,
+        value_name = "FX,FY,FZ",
+        conflicts_with = "goal",
+        allow_hyphen_values = true
+    )]
+    push: Option<String>,
+    /// The operator guides the object to this point, base frame, metres: X,Y,Z.
+    #[arg(long, value_name = "X,Y,Z", allow_hyphen_values = true)]
+    goal: Option<String>,
+    /// Inject a fault: `stale-sensor@T` (the sensors stop at T seconds). Repeatable.
+    #[arg(long, value_name = "KIND@T")]
+    fault: Vec<String>,
+    /// Seed of the sensors and the operator.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Perception mode.
+    #[arg(long, default_value = "compat")]
+    mode: Mode,
+    /// Print one JSON object instead of a summary.
+    #[arg(long)]
+    json: bool,
+    /// With --json, include every command tick.
+    #[arg(long)]
+    samples: bool,
+}
+
+fn vector(text: &str, what: &str) -> Result<Vector3<f64>> {
+    let parts: Vec<f64> = text
+        .split(',')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<std::result::Result<_, _>>()
+        .with_context(|| format!("{what} {text:?}: expected three numbers separated by commas"))?;
+    match parts[..] {
+        [x, y, z] if parts.iter().all(|v| v.is_finite()) => Ok(Vector3::new(x, y, z)),
+        _ => bail!("{what} {text:?}: expected three finite numbers separated by commas"),
+    }
+}
+
+#[derive(Serialize)]
+struct Output<'a> {
+    #[serde(flatten)]
+    report: &'a RunReport,
+    policy: String,
+    representation: &'static str,
+    mode: &'static str,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    samples: Option<&'a [tactile::sim::Sample]>,
+}
+
+pub fn run(args: &Args) -> Result<()> {
+    let name = args.embodiment.strip_prefix("sim:").with_context(|| {
+        format!(
+            "--embodiment {:?}: only simulated robots here, as sim:PROFILE",
+            args.embodiment
+        )
+    })?;
+    let profile = Profile::by_name(name)?;
+    if !(args.seconds.is_finite() && args.seconds > 0.0 && args.seconds <= 3600.0) {
+        bail!("--seconds {}: must be in (0, 3600]", args.seconds);
+    }
+    let operator = match (&args.push, &args.goal) {
+        (Some(p), _) => Operator::Push {
+            force_tool: vector(p, "--push")?,
+        },
+        (None, Some(g)) => {
+            let goal = vector(g, "--goal")?;
+            if !profile.workspace.contains(&goal, 0.0) {
+                bail!(
+                    "--goal {g}: outside the {} workspace {:?}",
+                    profile.name,
+                    profile.workspace
+                );
+            }
+            Operator::Goal(GoalSeeking::towards(goal))
+        }
+        (None, None) => bail!("give the operator something to do: --push FX,FY,FZ or --goal X,Y,Z"),
+    };
+    let faults = args
+        .fault
+        .iter()
+        .map(|f| f.parse::<Fault>())
+        .collect::<tactile::Result<Vec<_>>>()?;
+    let mut pipeline = PipelineConfig {
+        mode: args.mode,
+        ..PipelineConfig::default()
+    };
+    let (policy, policy_name) = match &args.policy {
+        Some(path) => {
+            // Take the representation from the model, so an SF model runs
+            // on an SF pipeline; the contract check does the rest.
+            let bytes =
+                std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+            let meta = tactile::policy::read_metadata_props(&bytes).unwrap_or_default();
+            pipeline.representation = match meta.get("tactile.representation").map(String::as_str) {
+                Some("sf") => Representation::ShearField,
+                Some("tac") => {
+                    let grid = meta.get("tactile.grid").cloned().unwrap_or_default();
+                    let (rows, cols) = grid
+                        .split_once('x')
+                        .and_then(|(h, w)| Some((h.parse().ok()?, w.parse().ok()?)))
+                        .with_context(|| {
+                            format!("{}: tactile.grid {grid:?} is not HxW", path.display())
+                        })?;
+                    Representation::Tactile { rows, cols }
+                }
+                _ => Representation::Hhd,
+            };
+            let policy = OnnxPolicy::from_bytes(
+                &path.display().to_string(),
+                &bytes,
+                &pipeline,
+                &OnnxOptions::default(),
+            )?;
+            (policy, path.display().to_string())
+        }
+        None => {
+            let model = reference_policy_model(&pipeline, &profile.grasp, 30.0)?;
+            (
+                OnnxPolicy::from_bytes("reference", &model, &pipeline, &OnnxOptions::default())?,
+                "reference".to_string(),
+            )
+        }
+    };
+    let mut config = WorldConfig::new(profile, operator, pipeline);
+    config.seed = args.seed;
+    config.faults = faults;
+    let report = run_closed_loop(config, policy, args.seconds).context("closed-loop run")?;
+    if args.json {
+        return print_json(&Output {
+            report: &report,
+            policy: policy_name,
+            representation: pipeline.representation.name(),
+            mode: pipeline.mode.name(),
+            samples: args.samples.then_some(&report.samples[..]),
+        });
+    }
+    let p = |v: [f64; 3]| format!("({:+.3}, {:+.3}, {:+.3})", v[0], v[1], v[2]);
+    let mut text = format!(
+        "{} for {} s with the {} policy ({} / {}): {} command ticks, {} frame pairs, {} missed deadlines\n\
+         moved {} -> {} m; max speed {:.3} m/s, accel {:.2} m/s^2, jerk {:.1} m/s^3\n\
+         command step p50 {:.1} us, p99 {:.1} us; perception p50 {:.1} ms; policy p50 {:.1} us\n",
+        report.embodiment,
+        report.seconds,
+        policy_name,
+        pipeline.representation.name(),
+        pipeline.mode.name(),
+        report.ticks,
+        report.frames,
+        report.missed_deadlines,
+        p(report.start_position),
+        p(report.final_position),
+        report.max_speed,
+        report.max_accel,
+        report.max_jerk,
+        report.tick_p50_us,
+        report.tick_p99_us,
+        report.perception_p50_us / 1e3,
+        report.policy_p50_us,
+    );
+    for f in &report.faults {
+        text += &match f.stopped_within_ms {
+            Some(ms) => format!(
+                "fault {:?} at {} s: stopped within {ms:.0} ms\n",
+                f.kind, f.at_s
+            ),
+            None => format!(
+                "fault {:?} at {} s: NOT stopped by the end of the run\n",
+                f.kind, f.at_s
+            ),
+        };
+    }
+    print_text(&text)
+}

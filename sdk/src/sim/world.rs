@@ -1,0 +1,420 @@
+//! The simulated world and the closed-loop run.
+
+use nalgebra::Vector3;
+use serde::Serialize;
+
+use super::operator::{Operator, OperatorState};
+use crate::controller::{Hold, ShapingConfig, TactileCompliance};
+use crate::embodiment::Embodiment;
+use crate::embodiment::profiles::Profile;
+use crate::embodiment::sim::SimEmbodiment;
+use crate::error::{Error, Result};
+use crate::frame::{Frame, SensorId};
+use crate::perception::PipelineConfig;
+use crate::policy::Policy;
+use crate::sensor::FramePair;
+use crate::sensor::synthetic::{Mounting, SyntheticConfig, SyntheticGelSlim, Wrench, apply_wrench};
+
+/// A fault injected into a run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Fault {
+    /// What goes wrong.
+    pub kind: FaultKind,
+    /// When, s of simulated time.
+    pub at_s: f64,
+}
+
+/// Kinds of injected fault.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FaultKind {
+    /// The sensors stop delivering frames (cable pulled, camera hung).
+    StaleSensor,
+}
+
+impl std::str::FromStr for Fault {
+    type Err = Error;
+
+    /// `stale-sensor@T` (T in seconds).
+    fn from_str(s: &str) -> Result<Fault> {
+        let bad = || Error::invalid("fault", format!("{s:?} (expected stale-sensor@SECONDS)"));
+        let (kind, at) = s.split_once('@').ok_or_else(bad)?;
+        let kind = match kind {
+            "stale-sensor" => FaultKind::StaleSensor,
+            _ => return Err(bad()),
+        };
+        let at_s: f64 = at.parse().map_err(|_| bad())?;
+        if !(at_s.is_finite() && at_s >= 0.0) {
+            return Err(bad());
+        }
+        Ok(Fault { kind, at_s })
+    }
+}
+
+/// Everything a run needs besides the policy.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WorldConfig {
+    /// The robot.
+    pub profile: Profile,
+    /// Who pushes, and how.
+    pub operator: Operator,
+    /// Mass of the grasped object, kg.
+    pub object_mass_kg: f64,
+    /// Seed of the sensors' textures and noise and the operator's wander.
+    pub seed: u64,
+    /// Camera rate, Hz.
+    pub camera_hz: f64,
+    /// Physics step, s.
+    pub physics_dt_s: f64,
+    /// Where the tool starts (default: workspace centre).
+    pub start: Option<Vector3<f64>>,
+    /// Injected faults.
+    pub faults: Vec<Fault>,
+    /// Pipeline settings (image size, mode, representation).
+    pub pipeline: PipelineConfig,
+    /// Velocity shaping.
+    pub shaping: ShapingConfig,
+}
+
+impl WorldConfig {
+    /// Defaults for `profile` pushed by `operator`: a 0.3 kg object, 30 Hz
+    /// cameras, 1 ms physics.
+    pub fn new(profile: Profile, operator: Operator, pipeline: PipelineConfig) -> Self {
+        WorldConfig {
+            profile,
+            operator,
+            object_mass_kg: 0.3,
+            seed: 1,
+            camera_hz: 30.0,
+            physics_dt_s: 0.001,
+            start: None,
+            faults: Vec::new(),
+            pipeline,
+            shaping: ShapingConfig::default(),
+        }
+    }
+}
+
+/// One tick of the command loop, for analysis.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Sample {
+    /// Simulated time, s.
+    pub t_s: f64,
+    /// Commanded velocity, base frame, m/s.
+    pub velocity: [f64; 3],
+    /// Commanded position, base frame, m.
+    pub commanded: [f64; 3],
+    /// Where the robot is, base frame, m.
+    pub position: [f64; 3],
+    /// Force of the human on the object, base frame, N.
+    pub human_force: [f64; 3],
+    /// Why the velocity was held at zero, if it was.
+    pub hold: Hold,
+}
+
+/// What became of an injected fault.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct FaultReport {
+    /// Its kind.
+    pub kind: FaultKind,
+    /// When it began, s.
+    pub at_s: f64,
+    /// Time from the fault to a zero commanded speed, ms (`None`: never).
+    pub stopped_within_ms: Option<f64>,
+}
+
+/// The outcome of a closed-loop run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RunReport {
+    /// The robot.
+    pub embodiment: String,
+    /// Simulated seconds.
+    pub seconds: f64,
+    /// Command ticks.
+    pub ticks: u64,
+    /// Frame pairs perceived.
+    pub frames: u64,
+    /// Ticks whose computation overran their period (command) or frame
+    /// period (perception), wall clock.
+    pub missed_deadlines: u64,
+    /// Start position, base frame, m.
+    pub start_position: [f64; 3],
+    /// Final position, base frame, m.
+    pub final_position: [f64; 3],
+    /// Largest commanded speed, m/s.
+    pub max_speed: f64,
+    /// Largest commanded acceleration (finite differences), m/s².
+    pub max_accel: f64,
+    /// Largest commanded jerk (finite differences), m/s³.
+    pub max_jerk: f64,
+    /// Whether the commanded position ever left the workspace.
+    pub left_workspace: bool,
+    /// p50 of the command step, µs wall clock.
+    pub tick_p50_us: f64,
+    /// p99 of the command step, µs wall clock.
+    pub tick_p99_us: f64,
+    /// p50 of perception (both sensors), µs.
+    pub perception_p50_us: f64,
+    /// p50 of policy inference, µs.
+    pub policy_p50_us: f64,
+    /// Whether the operator let go (goal runs).
+    pub operator_released: bool,
+    /// Injected faults and how fast the robot stopped.
+    pub faults: Vec<FaultReport>,
+    /// Every command tick (left out of the JSON by the CLI unless asked).
+    #[serde(skip)]
+    pub samples: Vec<Sample>,
+}
+
+/// The world: robot, object, operator, and the two synthetic sensors.
+pub struct World {
+    config: WorldConfig,
+    robot: SimEmbodiment,
+    left: SyntheticGelSlim,
+    right: SyntheticGelSlim,
+    operator: OperatorState,
+    last_velocity: Vector3<f64>,
+    acceleration: Vector3<f64>,
+    human_force: Vector3<f64>,
+    time_ns: u64,
+    frames: u64,
+}
+
+impl World {
+    /// Builds the world.
+    pub fn new(config: WorldConfig) -> Result<Self> {
+        if !(config.physics_dt_s > 0.0 && config.physics_dt_s <= 0.01) {
+            return Err(Error::invalid(
+                "physics_dt_s",
+                format!("{} (need 0 < dt <= 0.01 s)", config.physics_dt_s),
+            ));
+        }
+        if !(config.object_mass_kg.is_finite() && config.object_mass_kg >= 0.0) {
+            return Err(Error::invalid(
+                "object mass",
+                format!("{} kg", config.object_mass_kg),
+            ));
+        }
+        let robot = SimEmbodiment::new(config.profile.clone(), config.start)?;
+        let sensor = |id: SensorId, seed: u64, turn: f64| -> Result<SyntheticGelSlim> {
+            let mut c = SyntheticConfig::with_size(
+                id,
+                seed,
+                config.pipeline.image_rows,
+                config.pipeline.image_cols,
+            );
+            c.rate_hz = config.camera_hz;
+            c.mounting = Mounting::for_side(id).rotated_in_plane(turn);
+            SyntheticGelSlim::new(c)
+        };
+        let left = sensor(
+            SensorId::Left,
+            config.seed.wrapping_mul(2),
+            config.profile.sensor_turn_rad[0],
+        )?;
+        let right = sensor(
+            SensorId::Right,
+            config.seed.wrapping_mul(2) + 1,
+            config.profile.sensor_turn_rad[1],
+        )?;
+        let operator = OperatorState::new(config.operator, config.physics_dt_s, config.seed);
+        Ok(World {
+            robot,
+            left,
+            right,
+            operator,
+            last_velocity: Vector3::zeros(),
+            acceleration: Vector3::zeros(),
+            human_force: Vector3::zeros(),
+            time_ns: 0,
+            frames: 0,
+            config,
+        })
+    }
+
+    /// The robot.
+    pub fn robot(&mut self) -> &mut SimEmbodiment {
+        &mut self.robot
+    }
+
+    /// Simulated time, ns.
+    pub fn time_ns(&self) -> u64 {
+        self.time_ns
+    }
+
+    /// Capture time of the sensors' next frame, ns.
+    pub fn next_frame_ns(&self) -> u64 {
+        self.left.capture_time_ns(self.frames)
+    }
+
+    /// Renders both sensors' next frames under the current finger force
+    /// into `pair` (the frames' timestamps are the sensors' own clock).
+    pub fn read_frames(&mut self, pair: &mut FramePair) -> Result<()> {
+        use crate::sensor::TactileSensor;
+        let state = self.robot.state()?;
+        // What reaches the fingers: the human's force less what the
+        // object's inertia takes, in the tool frame.
+        let accel = self.acceleration;
+        let at_fingers = self.human_force - accel * self.config.object_mass_kg;
+        let wrench = Wrench {
+            force: state.tool_to_base.inverse() * at_fingers,
+            torque: Vector3::zeros(),
+        };
+        apply_wrench(
+            &mut self.left,
+            &mut self.right,
+            &self.config.profile.grasp,
+            &wrench,
+        );
+        self.left.read_into(&mut pair.left)?;
+        self.right.read_into(&mut pair.right)?;
+        self.frames += 1;
+        Ok(())
+    }
+
+    /// Advances physics by one step.
+    pub fn step(&mut self) -> Result<()> {
+        let dt = self.config.physics_dt_s;
+        let state = self.robot.state()?;
+        self.human_force =
+            self.operator
+                .force(dt, &state.position, &state.velocity, &state.tool_to_base);
+        let at_fingers = self.human_force - self.acceleration * self.config.object_mass_kg;
+        self.robot.step(dt, &at_fingers);
+        let v = self.robot.state()?.velocity;
+        self.acceleration = (v - self.last_velocity) / dt;
+        self.last_velocity = v;
+        self.time_ns += (dt * 1e9).round() as u64;
+        Ok(())
+    }
+}
+
+/// Runs `seconds` of closed loop: frames at the camera rate through
+/// perception and `policy`, commands at the robot's rate, physics at 1 ms.
+/// Deterministic by the config's seed (apart from wall-clock latencies).
+///
+/// Errors: the controller cannot be built (a policy that does not fit the
+/// pipeline), or the embodiment refuses a command.
+pub fn run_closed_loop<P: Policy>(
+    config: WorldConfig,
+    policy: P,
+    seconds: f64,
+) -> Result<RunReport> {
+    if !(seconds.is_finite() && seconds > 0.0) {
+        return Err(Error::invalid(
+            "seconds",
+            format!("{seconds} must be positive"),
+        ));
+    }
+    let faults = config.faults.clone();
+    let shaping = config.shaping;
+    let pipeline = config.pipeline;
+    let mut world = World::new(config)?;
+    let mut controller = TactileCompliance::new(pipeline, policy, shaping, &mut world.robot)?;
+    let (rows, cols) = (pipeline.image_rows, pipeline.image_cols);
+    let mut pair = FramePair {
+        left: Frame::blank(SensorId::Left, rows, cols),
+        right: Frame::blank(SensorId::Right, rows, cols),
+    };
+    // Tare on the grasp before anyone pushes.
+    world.read_frames(&mut pair)?;
+    controller.tare(&pair)?;
+
+    let start = world.robot.state()?.position;
+    let cmd_period_ns = (1e9 / world.config.profile.rate_hz).round() as u64;
+    let frame_period_s = 1.0 / world.config.camera_hz;
+    let end_ns = (seconds * 1e9).round() as u64;
+    let mut next_cmd_ns = 0u64;
+    let (mut max_speed, mut max_accel, mut max_jerk) = (0.0f64, 0.0f64, 0.0f64);
+    let (mut prev_v, mut prev_a): (Option<Vector3<f64>>, Option<Vector3<f64>>) = (None, None);
+    let mut left_workspace = false;
+    let mut missed = 0u64;
+    let mut frames = 0u64;
+    let mut samples = Vec::with_capacity((seconds * world.config.profile.rate_hz) as usize + 2);
+    let mut stopped_at: Vec<Option<f64>> = vec![None; faults.len()];
+    let workspace = world.robot.workspace();
+    let dt_cmd = cmd_period_ns as f64 * 1e-9;
+    while world.time_ns < end_ns {
+        let now = world.time_ns;
+        let t_s = now as f64 * 1e-9;
+        let stale = faults
+            .iter()
+            .any(|f| f.kind == FaultKind::StaleSensor && t_s >= f.at_s);
+        if now >= world.next_frame_ns() && !stale {
+            let t = std::time::Instant::now();
+            world.read_frames(&mut pair)?;
+            let render = t.elapsed();
+            controller.perceive(&pair);
+            frames += 1;
+            if (t.elapsed() - render).as_secs_f64() > frame_period_s {
+                missed += 1;
+            }
+        }
+        if now >= next_cmd_ns {
+            let t = std::time::Instant::now();
+            let report = controller.command_step(now, &mut world.robot)?;
+            if t.elapsed().as_secs_f64() > dt_cmd {
+                missed += 1;
+            }
+            let v = report.velocity;
+            max_speed = max_speed.max(v.norm());
+            if let Some(pv) = prev_v {
+                let a = (v - pv) / dt_cmd;
+                max_accel = max_accel.max(a.norm());
+                if let Some(pa) = prev_a {
+                    max_jerk = max_jerk.max(((a - pa) / dt_cmd).norm());
+                }
+                prev_a = Some(a);
+            }
+            prev_v = Some(v);
+            if !workspace.contains(&report.position, 1e-9) {
+                left_workspace = true;
+            }
+            for (k, f) in faults.iter().enumerate() {
+                if stopped_at[k].is_none() && t_s >= f.at_s && v.norm() == 0.0 {
+                    stopped_at[k] = Some((t_s - f.at_s) * 1e3);
+                }
+            }
+            let state = world.robot.state()?;
+            samples.push(Sample {
+                t_s,
+                velocity: v.into(),
+                commanded: report.position.into(),
+                position: state.position.into(),
+                human_force: world.human_force.into(),
+                hold: report.hold,
+            });
+            next_cmd_ns += cmd_period_ns;
+        }
+        world.step()?;
+    }
+    let telemetry = controller.telemetry();
+    Ok(RunReport {
+        embodiment: world.config.profile.name.to_string(),
+        seconds,
+        ticks: controller.command.ticks(),
+        frames,
+        missed_deadlines: missed,
+        start_position: start.into(),
+        final_position: world.robot.state()?.position.into(),
+        max_speed,
+        max_accel,
+        max_jerk,
+        left_workspace,
+        tick_p50_us: telemetry.command.p50_us,
+        tick_p99_us: telemetry.command.p99_us,
+        perception_p50_us: telemetry.perception.p50_us,
+        policy_p50_us: telemetry.policy.p50_us,
+        operator_released: world.operator.released(),
+        faults: faults
+            .iter()
+            .zip(stopped_at)
+            .map(|(f, s)| FaultReport {
+                kind: f.kind,
+                at_s: f.at_s,
+                stopped_within_ms: s,
+            })
+            .collect(),
+        samples,
+    })
+}

@@ -1,0 +1,131 @@
+//! A warm controller tick allocates nothing: perception, the ONNX policy,
+//! shaping, the frame mapping and the command to a simulated robot, under a
+//! counting global allocator that sees every thread.
+//!
+//! Its own test binary without the libtest harness, so nothing else
+//! allocates while it counts.
+#![allow(unsafe_code)] // the counting allocator
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use nalgebra::Vector3;
+use tactile::controller::{ShapingConfig, TactileCompliance};
+use tactile::embodiment::Embodiment;
+use tactile::embodiment::profiles::Profile;
+use tactile::embodiment::sim::SimEmbodiment;
+use tactile::frame::{Frame, SensorId};
+use tactile::perception::PipelineConfig;
+use tactile::policy::{OnnxOptions, OnnxPolicy};
+use tactile::sensor::synthetic::{ContactLoad, SyntheticConfig, SyntheticGelSlim};
+use tactile::sensor::{FramePair, TactileSensor};
+use tactile::sim::reference_policy_model;
+
+struct Counting;
+
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+// SAFETY: every call forwards to the system allocator with the caller's
+// arguments unchanged; counting touches only an atomic.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn count<R>(f: impl FnOnce() -> R) -> (R, u64) {
+    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let r = f();
+    (r, ALLOCATIONS.load(Ordering::SeqCst) - before)
+}
+
+fn main() {
+    let profile = Profile::by_name("panda").unwrap();
+    let pipeline = PipelineConfig::default();
+    let model = reference_policy_model(&pipeline, &profile.grasp, 30.0).unwrap();
+    let policy =
+        OnnxPolicy::from_bytes("reference", &model, &pipeline, &OnnxOptions::default()).unwrap();
+    let mut robot = SimEmbodiment::new(profile, None).unwrap();
+    let mut controller =
+        TactileCompliance::new(pipeline, policy, ShapingConfig::default(), &mut robot).unwrap();
+    let mut left = SyntheticGelSlim::new(SyntheticConfig::new(SensorId::Left, 1)).unwrap();
+    let mut right = SyntheticGelSlim::new(SyntheticConfig::new(SensorId::Right, 2)).unwrap();
+    let mut pair = FramePair {
+        left: Frame::blank(SensorId::Left, 320, 427),
+        right: Frame::blank(SensorId::Right, 320, 427),
+    };
+    left.read_into(&mut pair.left).unwrap();
+    right.read_into(&mut pair.right).unwrap();
+    controller.tare(&pair).unwrap();
+    let load = ContactLoad {
+        shear: [2.0, 0.0],
+        normal: 15.0,
+        torsion: 0.0,
+    };
+    left.set_load(load);
+    right.set_load(ContactLoad {
+        shear: [-2.0, 0.0],
+        ..load
+    });
+
+    let mut now_ns = 0u64;
+    let mut tick = |controller: &mut TactileCompliance<OnnxPolicy>,
+                    robot: &mut SimEmbodiment,
+                    pair: &mut FramePair| {
+        left.read_into(&mut pair.left).unwrap();
+        right.read_into(&mut pair.right).unwrap();
+        now_ns = pair.left.capture_ns + 5_000_000;
+        let answer = controller.perceive(pair);
+        assert!(answer.tool.is_some(), "{answer:?}");
+        for _ in 0..3 {
+            controller.command_step(now_ns, robot).unwrap();
+            robot.step(0.01, &Vector3::zeros());
+            now_ns += 10_000_000;
+        }
+    };
+    for _ in 0..5 {
+        tick(&mut controller, &mut robot, &mut pair);
+    }
+    let ((), allocations) = count(|| {
+        for _ in 0..20 {
+            tick(&mut controller, &mut robot, &mut pair);
+        }
+    });
+    println!(
+        "controller tick (frames, perception, policy, 3 command steps): {allocations} allocations in 20 warm ticks"
+    );
+    assert_eq!(allocations, 0, "a warm controller tick allocated");
+    let moving = robot.state().unwrap().velocity.norm();
+    assert!(moving > 0.01, "the loop really ran: robot speed {moving}");
+
+    // The command step alone, at the robot's rate, with a stale answer too.
+    let ((), allocations) = count(|| {
+        for _ in 0..1000 {
+            controller.command_step(now_ns, &mut robot).unwrap();
+            robot.step(0.01, &Vector3::zeros());
+            now_ns += 10_000_000;
+        }
+    });
+    println!("command step: {allocations} allocations in 1000 steps (stale, ramping to a stop)");
+    assert_eq!(allocations, 0, "a command step allocated");
+    println!("controller_zero_alloc: ok");
+}
