@@ -160,3 +160,27 @@ fn an_operator_guides_every_student_to_a_goal() {
         assert!(!report.left_workspace);
     }
 }
+
+#[test]
+fn the_steady_push_speed_is_the_viscous_law_f_over_b() {
+    // 3 N through the reference policy (B = 30 N s/m) is 0.1 m/s, less the
+    // 3 mm/s deadband. This caught the world passing the set-point
+    // tracker's step-to-step acceleration spikes to the fingers, which
+    // biased the felt force and made the loop run 30 % fast.
+    let (_, report) = push_run("lbr_med", Vector3::new(3.0, 0.0, 0.0), 1.2, vec![]);
+    let steady: Vec<f64> = report
+        .samples
+        .iter()
+        .filter(|s| s.t_s > 0.5)
+        .map(|s| Vector3::from(s.velocity).norm())
+        .collect();
+    let mean = steady.iter().sum::<f64>() / steady.len() as f64;
+    let want = 3.0 / 30.0 - 0.003;
+    eprintln!("steady speed {mean:.4} m/s, law {want:.4} m/s");
+    assert!(
+        (mean - want).abs() < 0.1 * want,
+        "steady speed {mean} vs {want}"
+    );
+    let spread = steady.iter().fold(0.0f64, |m, v| m.max((v - mean).abs()));
+    assert!(spread < 0.01, "the speed should be steady, spread {spread}");
+}

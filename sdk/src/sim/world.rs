@@ -15,6 +15,9 @@ use crate::policy::Policy;
 use crate::sensor::FramePair;
 use crate::sensor::synthetic::{Mounting, SyntheticConfig, SyntheticGelSlim, Wrench, apply_wrench};
 
+/// Time constant of the gel-object-hand coupling, s.
+const OBJECT_COUPLING_TAU_S: f64 = 0.03;
+
 /// A fault injected into a run.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Fault {
@@ -282,7 +285,11 @@ impl World {
         let at_fingers = self.human_force - self.acceleration * self.config.object_mass_kg;
         self.robot.step(dt, &at_fingers);
         let v = self.robot.state()?.velocity;
-        self.acceleration = (v - self.last_velocity) / dt;
+        // The object sits between a compliant gel and a compliant hand: the
+        // inertial force it passes on is the robot's acceleration smoothed
+        // over ~30 ms, not the step-to-step spikes of a set-point tracker.
+        let k = (dt / OBJECT_COUPLING_TAU_S).min(1.0);
+        self.acceleration += ((v - self.last_velocity) / dt - self.acceleration) * k;
         self.last_velocity = v;
         self.time_ns += (dt * 1e9).round() as u64;
         Ok(())

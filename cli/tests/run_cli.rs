@@ -1,0 +1,136 @@
+//! `tactile run`: closed loop in the simulated world, as tools call it.
+
+use std::process::{Command, Output};
+
+use serde_json::Value;
+
+fn tactile(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_tactile"))
+        .args(args)
+        .output()
+        .expect("run tactile")
+}
+
+fn json(out: &Output) -> Value {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("one JSON object")
+}
+
+#[test]
+fn a_push_run_reports_the_contract_fields_and_moves_along_tool_x() {
+    // gantry3d: tool x is base y.
+    let report = json(&tactile(&[
+        "run",
+        "--embodiment",
+        "sim:gantry3d",
+        "--push",
+        "3,0,0",
+        "--seconds",
+        "1.0",
+        "--mode",
+        "fast",
+        "--json",
+    ]));
+    for key in [
+        "ticks",
+        "missed_deadlines",
+        "final_position",
+        "max_speed",
+        "tick_p99_us",
+        "faults",
+    ] {
+        assert!(!report[key].is_null(), "missing {key}: {report}");
+    }
+    assert_eq!(report["ticks"], 20, "20 Hz for 1 s");
+    let start: Vec<f64> = serde_json::from_value(report["start_position"].clone()).unwrap();
+    let end: Vec<f64> = serde_json::from_value(report["final_position"].clone()).unwrap();
+    assert!(
+        end[1] - start[1] > 0.02,
+        "moved along base y: {start:?} -> {end:?}"
+    );
+    assert!((end[0] - start[0]).abs() < 0.005 && (end[2] - start[2]).abs() < 0.005);
+    assert!(report["max_speed"].as_f64().unwrap() <= 0.2);
+    assert_eq!(report["faults"], serde_json::json!([]));
+}
+
+#[test]
+fn a_stale_sensor_fault_is_reported_with_its_stopping_time() {
+    let report = json(&tactile(&[
+        "run",
+        "--embodiment",
+        "sim:panda",
+        "--push",
+        "0,0,-3",
+        "--seconds",
+        "1.0",
+        "--mode",
+        "fast",
+        "--fault",
+        "stale-sensor@0.6",
+        "--seed",
+        "3",
+        "--json",
+    ]));
+    let fault = &report["faults"][0];
+    assert_eq!(fault["kind"], "stale-sensor");
+    assert_eq!(fault["at_s"], 0.6);
+    let ms = fault["stopped_within_ms"].as_f64().expect("stopped");
+    assert!(ms <= 100.0, "stopped after {ms} ms");
+}
+
+#[test]
+fn bad_arguments_are_one_clear_line() {
+    for (args, needle) in [
+        (
+            vec!["run", "--embodiment", "sim:ur5", "--push", "1,0,0"],
+            "gantry3d",
+        ),
+        (
+            vec!["run", "--embodiment", "panda", "--push", "1,0,0"],
+            "sim:PROFILE",
+        ),
+        (
+            vec!["run", "--embodiment", "sim:panda", "--push", "1,0"],
+            "three",
+        ),
+        (
+            vec!["run", "--embodiment", "sim:panda", "--goal", "9,9,9"],
+            "outside",
+        ),
+        (vec!["run", "--embodiment", "sim:panda"], "--push"),
+        (
+            vec![
+                "run",
+                "--embodiment",
+                "sim:panda",
+                "--push",
+                "1,0,0",
+                "--fault",
+                "gremlins@1",
+            ],
+            "stale-sensor",
+        ),
+        (
+            vec![
+                "run",
+                "--embodiment",
+                "sim:panda",
+                "--push",
+                "1,0,0",
+                "--policy",
+                "/nonexistent.onnx",
+            ],
+            "/nonexistent.onnx",
+        ),
+    ] {
+        let out = tactile(&args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{args:?}: {stderr}");
+        assert_eq!(stderr.trim_end().lines().count(), 1, "{args:?}: {stderr}");
+        assert!(stderr.contains(needle), "{args:?}: {stderr}");
+    }
+}
