@@ -110,3 +110,119 @@ mod tests {
         assert!(late.deadline_ns > first.deadline_ns + 5 * 2_000_000);
     }
 }
+
+/// What a real-time run did.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct RealtimeReport {
+    /// Command ticks run.
+    pub command_ticks: u64,
+    /// Command deadlines missed (the loop overran its period).
+    pub missed_deadlines: u64,
+    /// Frame pairs perceived.
+    pub frames: u64,
+    /// Sensor reads that failed.
+    pub sensor_errors: u64,
+    /// Ticks spent holding at zero (stale, fault).
+    pub held_ticks: u64,
+    /// Latency of every stage.
+    pub telemetry: super::TelemetryReport,
+}
+
+/// Runs the controller in real time for `duration` (or until `stop` is
+/// set): a perception thread reads synchronised pairs at the cameras' rate
+/// and publishes the policy's answers; this thread commands the robot at
+/// its rate on absolute deadlines with the newest answer. The robot is
+/// stopped at the end, and on any command error.
+///
+/// The sensors' timestamps must be on [`crate::clock::monotonic_ns`]
+/// (cameras are; synthetic sensors with a real-time origin are).
+///
+/// Errors: the embodiment refused a command (after stopping it).
+pub fn run_realtime<P, L, R>(
+    perception: &mut super::PerceptionStage<P>,
+    sensors: &mut crate::sensor::SensorPair<L, R>,
+    command: &mut super::CommandStage,
+    embodiment: &mut dyn crate::embodiment::Embodiment,
+    duration: Duration,
+    stop: &std::sync::atomic::AtomicBool,
+) -> crate::error::Result<RealtimeReport>
+where
+    P: crate::policy::Policy,
+    L: crate::sensor::TactileSensor,
+    R: crate::sensor::TactileSensor,
+{
+    use std::sync::atomic::{AtomicU64, Ordering};
+
+    let latest = super::LatestValue::new();
+    let done = std::sync::atomic::AtomicBool::new(false);
+    let frames = AtomicU64::new(0);
+    let sensor_errors = AtomicU64::new(0);
+    let period = Duration::from_secs_f64(command.period_s());
+    let end_ns = monotonic_ns() + duration.as_nanos() as u64;
+    std::thread::scope(|scope| {
+        let perception_thread = std::thread::Builder::new()
+            .name("tactile-perceive".into())
+            .spawn_scoped(scope, || {
+                while !done.load(Ordering::Relaxed) {
+                    match sensors.read() {
+                        Ok(pair) => {
+                            latest.publish(perception.run(pair));
+                            frames.fetch_add(1, Ordering::Relaxed);
+                        }
+                        Err(e) => {
+                            // Say so at once; the command stage ramps down.
+                            latest.publish(super::TactileVelocity {
+                                tool: None,
+                                capture_ns: monotonic_ns(),
+                                error: Some(e.kind()),
+                            });
+                            sensor_errors.fetch_add(1, Ordering::Relaxed);
+                            std::thread::sleep(Duration::from_millis(10));
+                        }
+                    }
+                }
+            });
+        let mut runner = FixedRateRunner::new(period);
+        let mut held = 0u64;
+        let mut result = Ok(());
+        while !stop.load(Ordering::Relaxed) && monotonic_ns() < end_ns {
+            let tick = runner.wait();
+            match command.step(latest.latest(), tick.start_ns, embodiment) {
+                Ok(report) => held += u64::from(report.hold != super::Hold::None),
+                Err(e) => {
+                    result = Err(e);
+                    break;
+                }
+            }
+        }
+        done.store(true, Ordering::Relaxed);
+        let stopped = command.stop(embodiment);
+        let joined = match perception_thread {
+            Ok(handle) => handle
+                .join()
+                .map_err(|_| crate::error::Error::Internal("the perception thread panicked")),
+            Err(_) => Err(crate::error::Error::Internal(
+                "cannot start the perception thread",
+            )),
+        };
+        result?;
+        stopped?;
+        joined?;
+        Ok((held, runner.missed_deadlines()))
+    })
+    .map(|(held, missed)| {
+        let (p, q) = perception.latencies();
+        RealtimeReport {
+            command_ticks: command.ticks(),
+            missed_deadlines: missed,
+            frames: frames.load(Ordering::Relaxed),
+            sensor_errors: sensor_errors.load(Ordering::Relaxed),
+            held_ticks: held,
+            telemetry: super::TelemetryReport {
+                perception: p.stats(),
+                policy: q.stats(),
+                command: command.latency().stats(),
+            },
+        }
+    })
+}

@@ -81,6 +81,11 @@ pub struct SyntheticConfig {
     pub phase_ns: u64,
     /// Receive time minus capture time, nanoseconds.
     pub latency_ns: u64,
+    /// Run in real time: frame `k` is delivered when the monotonic clock
+    /// reads `origin + phase_ns + k / rate_hz` ([`crate::clock::monotonic_ns`]),
+    /// and stamped on that clock. `None` (the default): virtual time, frames
+    /// at once, stamped from zero (simulations own the clock).
+    pub realtime_origin_ns: Option<u64>,
     /// Lose every n-th frame (its sequence number and time slot are skipped),
     /// as a camera does under load.
     pub drop_every: Option<NonZeroU64>,
@@ -114,6 +119,7 @@ impl SyntheticConfig {
             rate_hz: 30.0,
             phase_ns: 0,
             latency_ns: 2_000_000,
+            realtime_origin_ns: None,
             drop_every: None,
             mounting: Mounting::for_side(id),
             gain: ContactGain::default(),
@@ -162,7 +168,8 @@ const TEXTURE_MARGIN: usize = 32;
 
 /// The synthetic sensor. Frames are rendered on demand in virtual time:
 /// frame `k` is captured at `phase_ns + k / rate_hz`, and [`read_into`]
-/// returns at once (simulations own the clock).
+/// returns at once (simulations own the clock); with
+/// [`SyntheticConfig::realtime_origin_ns`] it paces itself like a camera.
 ///
 /// [`read_into`]: TactileSensor::read_into
 pub struct SyntheticGelSlim {
@@ -211,7 +218,9 @@ impl SyntheticGelSlim {
 
     /// Capture time of frame `seq`, nanoseconds.
     pub fn capture_time_ns(&self, seq: u64) -> u64 {
-        self.config.phase_ns + (seq as f64 * 1e9 / self.config.rate_hz).round() as u64
+        self.config.realtime_origin_ns.unwrap_or(0)
+            + self.config.phase_ns
+            + (seq as f64 * 1e9 / self.config.rate_hz).round() as u64
     }
 
     /// Renders the image the sensor sees under `load` for frame `seq` into
@@ -303,13 +312,30 @@ impl TactileSensor for SyntheticGelSlim {
                 seq += 1;
             }
         }
+        if let Some(origin) = c.realtime_origin_ns {
+            // A camera keeps only its newest frame: a slow reader skips
+            // the frames that were superseded while it was busy.
+            let since =
+                crate::clock::monotonic_ns().saturating_sub(origin + c.phase_ns + c.latency_ns);
+            let newest = (since as f64 * c.rate_hz / 1e9).floor() as u64;
+            seq = seq.max(newest);
+        }
         self.next_seq = seq + 1;
         frame.sensor = c.id;
         frame.seq = seq;
         frame.capture_ns = self.capture_time_ns(seq);
         frame.receive_ns = frame.capture_ns + c.latency_ns;
         let load = self.load;
-        self.render(&load, seq, frame.image.as_bytes_mut())
+        self.render(&load, seq, frame.image.as_bytes_mut())?;
+        if self.config.realtime_origin_ns.is_some() {
+            // Deliver when a real camera would: after capture and transport
+            // (rendering stands in for the exposure, so it comes first).
+            let now = crate::clock::monotonic_ns();
+            if frame.receive_ns > now {
+                std::thread::sleep(std::time::Duration::from_nanos(frame.receive_ns - now));
+            }
+        }
+        Ok(())
     }
 }
 
