@@ -86,6 +86,9 @@ impl<S: TactileSensor> TactileSensor for Failing<S> {
     }
 }
 
+/// The two tests measure wall-clock behaviour: run them one at a time.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn setup(
     fail_after: u32,
 ) -> (
@@ -149,6 +152,7 @@ fn setup(
 
 #[test]
 fn the_two_loops_run_at_their_own_rates_and_the_robot_yields() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let (mut perception, mut sensors, mut command, mut robot, profile) = setup(u32::MAX);
     let start = robot.state().unwrap().position;
     let stop = AtomicBool::new(false);
@@ -185,6 +189,7 @@ fn the_two_loops_run_at_their_own_rates_and_the_robot_yields() {
 
 #[test]
 fn a_pulled_cable_ramps_the_robot_to_a_stop() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let (mut perception, mut sensors, mut command, mut robot, _) = setup(12);
     let stop = AtomicBool::new(false);
     let report = run_realtime(

@@ -158,6 +158,12 @@ fn rendering_is_deterministic_by_seed() {
     for _ in 0..2 {
         assert_eq!(a.read().unwrap(), b.read().unwrap());
     }
+    // A read (which reuses the noiseless image while the load holds) gives
+    // the same bytes as a fresh render of that frame.
+    let frame = a.read().unwrap();
+    let mut rendered = vec![0u8; 320 * 427 * 3];
+    a.render(&load, frame.seq, &mut rendered).unwrap();
+    assert_eq!(frame.image.as_bytes(), &rendered[..]);
     let mut c = SyntheticGelSlim::new(SyntheticConfig::new(SensorId::Left, 6)).unwrap();
     c.set_load(load);
     c.read().unwrap();

@@ -178,6 +178,9 @@ pub struct SyntheticGelSlim {
     load: ContactLoad,
     /// Sequence number of the next frame.
     next_seq: u64,
+    /// The noiseless image of `clean_load`, reused while the load holds.
+    clean: Vec<f32>,
+    clean_load: Option<ContactLoad>,
 }
 
 impl SyntheticGelSlim {
@@ -187,11 +190,14 @@ impl SyntheticGelSlim {
     pub fn new(config: SyntheticConfig) -> Result<Self> {
         config.validate()?;
         let texture = Texture::new(config.rows, config.cols, TEXTURE_MARGIN, config.seed);
+        let clean = vec![0.0; config.rows * config.cols * 3];
         Ok(SyntheticGelSlim {
             config,
             texture,
             load: ContactLoad::default(),
             next_seq: 0,
+            clean,
+            clean_load: None,
         })
     }
 
@@ -224,20 +230,34 @@ impl SyntheticGelSlim {
     }
 
     /// Renders the image the sensor sees under `load` for frame `seq` into
-    /// `out` (`rows × cols × 3` RGB bytes).
+    /// `out` (`rows × cols × 3` RGB bytes). Allocates a scratch image; the
+    /// sensor's own reads reuse theirs (and skip the deformation when the
+    /// load has not changed).
     ///
     /// Errors: `out` has the wrong length ([`crate::ErrorKind::Shape`]).
     pub fn render(&self, load: &ContactLoad, seq: u64, out: &mut [u8]) -> Result<()> {
+        let mut clean = vec![0.0f32; out.len()];
+        self.check_len(out.len())?;
+        self.render_clean(load, &mut clean);
+        self.add_noise(&clean, seq, out);
+        Ok(())
+    }
+
+    fn check_len(&self, len: usize) -> Result<()> {
         let c = &self.config;
-        if out.len() != c.rows * c.cols * 3 {
+        if len != c.rows * c.cols * 3 {
             return Err(Error::shape(
                 "synthetic render buffer",
                 format!("{} bytes ({}x{}x3)", c.rows * c.cols * 3, c.rows, c.cols),
-                format!("{} bytes", out.len()),
+                format!("{len} bytes"),
             ));
         }
-        // One noise stream per frame, so frames are reproducible on their own.
-        let mut rng = ChaCha8Rng::seed_from_u64(c.seed ^ seq.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        Ok(())
+    }
+
+    /// The noiseless image under `load`, as f32 levels.
+    fn render_clean(&self, load: &ContactLoad, out: &mut [f32]) {
+        let c = &self.config;
         let light = &c.lighting;
         let brighten = c.gain.brightness_per_n * load.normal;
         let (inv_cols, inv_rows) = (1.0 / c.cols as f32, 1.0 / c.rows as f32);
@@ -254,18 +274,26 @@ impl SyntheticGelSlim {
                     * 255.0;
                 let px = &mut out[(y * c.cols + x) * 3..(y * c.cols + x) * 3 + 3];
                 for ch in 0..3 {
-                    let noise = if c.noise_sigma > 0.0 {
-                        let z: f32 = StandardNormal.sample(&mut rng);
-                        c.noise_sigma * z
-                    } else {
-                        0.0
-                    };
-                    let v = texel[ch] * light.tint[ch] * gain + noise;
-                    px[ch] = v.round().clamp(0.0, 255.0) as u8;
+                    px[ch] = texel[ch] * light.tint[ch] * gain;
                 }
             }
         }
-        Ok(())
+    }
+
+    /// Frame `seq`: the clean image plus its own noise, rounded to bytes.
+    fn add_noise(&self, clean: &[f32], seq: u64, out: &mut [u8]) {
+        let c = &self.config;
+        // One noise stream per frame, so frames are reproducible on their own.
+        let mut rng = ChaCha8Rng::seed_from_u64(c.seed ^ seq.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        for (o, &v) in out.iter_mut().zip(clean) {
+            let noise = if c.noise_sigma > 0.0 {
+                let z: f32 = StandardNormal.sample(&mut rng);
+                c.noise_sigma * z
+            } else {
+                0.0
+            };
+            *o = (v + noise).round().clamp(0.0, 255.0) as u8;
+        }
     }
 
     /// The true dense flow from the image under `base` to the image under
@@ -325,8 +353,14 @@ impl TactileSensor for SyntheticGelSlim {
         frame.seq = seq;
         frame.capture_ns = self.capture_time_ns(seq);
         frame.receive_ns = frame.capture_ns + c.latency_ns;
-        let load = self.load;
-        self.render(&load, seq, frame.image.as_bytes_mut())?;
+        self.check_len(frame.image.as_bytes().len())?;
+        if self.clean_load != Some(self.load) {
+            let mut clean = std::mem::take(&mut self.clean);
+            self.render_clean(&self.load, &mut clean);
+            self.clean = clean;
+            self.clean_load = Some(self.load);
+        }
+        self.add_noise(&self.clean, seq, frame.image.as_bytes_mut());
         if self.config.realtime_origin_ns.is_some() {
             // Deliver when a real camera would: after capture and transport
             // (rendering stands in for the exposure, so it comes first).
