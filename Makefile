@@ -10,7 +10,12 @@ CARGO ?= cargo
 VENV_PY := .venv/bin/python
 export ORT_DYLIB_PATH ?= $(CURDIR)/.deps/onnxruntime/lib/libonnxruntime.so
 
-.PHONY: setup demo test lint bench compare clean
+.PHONY: setup demo test lint bench compare clean lib header check-abi test-c
+
+CC ?= cc
+CXX ?= c++
+CWARN := -Wall -Wextra -Werror -pedantic
+SAN := -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined
 
 setup:
 	@scripts/setup.sh
@@ -25,6 +30,33 @@ lint: setup
 test: lint
 	$(CARGO) test --workspace --quiet
 	$(VENV_PY) bench/python_pipeline.py --check
+	$(MAKE) --no-print-directory test-c check-abi
+
+# libtactile.so with only tactile_* exported (see scripts/link-libtactile.sh).
+lib: setup
+	$(CARGO) build --quiet -p tactile-capi -p tactile-cli
+	scripts/link-libtactile.sh debug out/lib
+
+# Regenerate include/tactile.h from capi/ (commit the result).
+header:
+	TACTILE_BLESS_HEADER=1 $(CARGO) test --quiet -p tactile-capi --test header
+
+# The C API from C99 under AddressSanitizer and UBSan, and the header on
+# its own as C99, C11, C++11 and C++17 with warnings as errors.
+test-c: lib
+	$(VENV_PY) tests/c/make_fixtures.py target/debug/tactile out/c-fixtures
+	$(CC) -std=c99 $(CWARN) $(SAN) -g -Iinclude tests/c/test_capi.c -o out/test_capi \
+		-Lout/lib -ltactile -Wl,-rpath,$(CURDIR)/out/lib -lpthread -lm
+	ASAN_OPTIONS=detect_leaks=1 LSAN_OPTIONS=suppressions=$(CURDIR)/tests/c/lsan.supp:print_suppressions=0 \
+		UBSAN_OPTIONS=print_stacktrace=1 out/test_capi out/c-fixtures
+	for std in c99 c11; do $(CC) -std=$$std $(CWARN) -Iinclude -c tests/c/header_only.c -o /dev/null || exit 1; done
+	for std in c++11 c++17; do $(CXX) -std=$$std $(CWARN) -Iinclude -c tests/c/header_only.cpp -o /dev/null || exit 1; done
+
+# The committed header and ABI baseline match what the sources build.
+check-abi: lib
+	$(CARGO) test --quiet -p tactile-capi --test header
+	scripts/check-abi.sh out/lib/libtactile.so include/tactile.h
+	scripts/check-abi.sh --self-test out/lib/libtactile.so include/tactile.h
 
 bench: setup
 	$(CARGO) build --release --quiet -p tactile-cli

@@ -210,6 +210,13 @@ impl CommandStage {
         &self.command_us
     }
 
+    /// Takes `position` as the commanded position (a host that owns the
+    /// robot's loop tells the stage where the robot is before the first
+    /// step, or after moving it by other means).
+    pub fn sync_position(&mut self, position: Vector3<f64>) {
+        self.position = position;
+    }
+
     /// Asks for a stop: the robot is stopped at once and stays stopped
     /// until [`CommandStage::resume`].
     pub fn stop(&mut self, embodiment: &mut dyn Embodiment) -> Result<()> {

@@ -38,3 +38,19 @@ pub trait Policy: Send {
     /// Inference on `n` tensors stored one after the other (offline use).
     fn infer_batch(&mut self, tensors: &[f32], n: usize) -> Result<Vec<Velocity>>;
 }
+
+/// A borrowed policy is a policy (a closed-loop run can use a policy the
+/// caller keeps).
+impl<P: Policy + ?Sized> Policy for &mut P {
+    fn contract(&self) -> &ModelContract {
+        (**self).contract()
+    }
+
+    fn infer(&mut self, tactile: &Tensor) -> Result<Velocity> {
+        (**self).infer(tactile)
+    }
+
+    fn infer_batch(&mut self, tensors: &[f32], n: usize) -> Result<Vec<Velocity>> {
+        (**self).infer_batch(tensors, n)
+    }
+}

@@ -1,0 +1,774 @@
+//! The controller in step form (the host owns the real-time loop and the
+//! robot: it feeds frames and robot state and receives the shaped command)
+//! and in run form (a closed-loop run with a simulated robot).
+
+use std::ffi::c_char;
+use std::sync::Mutex;
+
+use nalgebra::{Matrix3, Rotation3, Vector3};
+use sdk::controller::{CommandStage, Hold, LatestValue, PerceptionStage, ShapingConfig};
+use sdk::embodiment::profiles::Profile;
+use sdk::embodiment::{
+    Capabilities, Command, CommandKind, Embodiment, EmbodimentState, Limits, WorkspaceBox,
+};
+use sdk::frame::{Frame, SensorId};
+use sdk::policy::{OnnxOptions, OnnxPolicy, Policy};
+use sdk::sensor::FramePair;
+use sdk::sim::{
+    Fault, FaultKind, GoalSeeking, Operator, WorldConfig, reference_policy_model, run_closed_loop,
+};
+
+use crate::args::{options, out, slice, string};
+use crate::handle::{self, Kind};
+use crate::pipeline::{load_image, tactile_pipeline_options};
+use crate::policy::{self as policy_api, tactile_policy};
+use crate::status::{Failure, FfiResult, guard, tactile_status};
+
+/// `tactile_robot.command_kind`: the robot takes velocities.
+pub const TACTILE_COMMAND_VELOCITY: u32 = 1;
+/// `tactile_robot.command_kind`: the robot takes set-point displacements.
+pub const TACTILE_COMMAND_DELTA_POSE: u32 = 2;
+/// `tactile_command.kind`: send nothing this tick.
+pub const TACTILE_COMMAND_NONE: u32 = 0;
+/// `tactile_command.kind`: stop the robot now and hold its position.
+pub const TACTILE_COMMAND_STOP: u32 = 3;
+/// `tactile_command.hold`: following the policy.
+pub const TACTILE_HOLD_NONE: u32 = 0;
+/// `tactile_command.hold`: no fresh policy answer (frames stopped or lag).
+pub const TACTILE_HOLD_STALE: u32 = 1;
+/// `tactile_command.hold`: the policy or perception failed (NaN, error).
+pub const TACTILE_HOLD_FAULT: u32 = 2;
+/// `tactile_command.hold`: stopped by `tactile_controller_stop`.
+pub const TACTILE_HOLD_STOPPED: u32 = 3;
+
+/// The robot as the controller must know it: base frame, metres, seconds.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct tactile_robot {
+    /// `TACTILE_COMMAND_VELOCITY` or `TACTILE_COMMAND_DELTA_POSE`.
+    pub command_kind: u32,
+    /// Command rate, Hz: the rate the host calls `tactile_controller_step`.
+    pub rate_hz: f64,
+    /// The robot's speed limit, m/s.
+    pub max_speed: f64,
+    /// The robot's acceleration limit, m/s^2.
+    pub max_accel: f64,
+    /// The robot's jerk limit, m/s^3.
+    pub max_jerk: f64,
+    /// Workspace box, lower corner, m.
+    pub workspace_min: [f64; 3],
+    /// Workspace box, upper corner, m.
+    pub workspace_max: [f64; 3],
+    /// Tool orientation in the base frame: a rotation matrix, row-major.
+    pub tool_to_base: [f64; 9],
+}
+
+/// Velocity shaping settings (see the SDK's `ShapingConfig`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct tactile_shaping {
+    /// Speeds below this are rest, m/s. Default 0.003.
+    pub deadband_mps: f64,
+    /// Operating speed limit, m/s (the tighter of this and the robot's). Default 0.15.
+    pub max_speed: f64,
+    /// Operating acceleration limit, m/s^2. Default 1.0.
+    pub max_accel: f64,
+    /// Operating jerk limit, m/s^3. Default 100.
+    pub max_jerk: f64,
+    /// A policy answer older than this is stale, s. Default 0.045.
+    pub stale_after_s: f64,
+    /// Distance kept from the walls, m. Default 0.002.
+    pub wall_margin_m: f64,
+}
+
+/// Everything a step-form controller needs. Initialise with
+/// `tactile_controller_options_default` (a Panda-like robot), then set
+/// `robot` to yours (or fill it with `tactile_robot_from_profile`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct tactile_controller_options {
+    /// `sizeof(tactile_controller_options)`, set by the _default function.
+    pub struct_size: u32,
+    /// The pipeline (its `struct_size` must be set too).
+    pub pipeline: tactile_pipeline_options,
+    /// Velocity shaping.
+    pub shaping: tactile_shaping,
+    /// The robot.
+    pub robot: tactile_robot,
+}
+
+/// The robot's state as the host reads it, base frame.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct tactile_robot_state {
+    /// Tool-centre position, m.
+    pub position: [f64; 3],
+    /// Tool-centre velocity, m/s.
+    pub velocity: [f64; 3],
+    /// When it was read, monotonic ns (the clock of the frames).
+    pub time_ns: u64,
+}
+
+/// What the host sends to the robot this tick.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct tactile_command {
+    /// `TACTILE_COMMAND_NONE`, `_VELOCITY`, `_DELTA_POSE` or `_STOP`.
+    pub kind: u32,
+    /// The velocity (m/s) or displacement (m), base frame.
+    pub value: [f64; 3],
+    /// The commanded velocity, base frame, m/s (whatever the kind).
+    pub velocity: [f64; 3],
+    /// The commanded position after this tick, base frame, m.
+    pub position: [f64; 3],
+    /// `TACTILE_HOLD_*`: why the velocity is being held at zero.
+    pub hold: u32,
+}
+
+/// The answer to one pair of frames.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct tactile_perception {
+    /// Non-zero when `velocity` holds the policy's answer.
+    pub valid: u32,
+    /// Tool-frame velocity, m/s.
+    pub velocity: [f64; 3],
+    /// What failed when not valid (`TACTILE_OK` otherwise).
+    pub status: tactile_status,
+}
+
+fn shaping_default() -> tactile_shaping {
+    let s = ShapingConfig::default();
+    tactile_shaping {
+        deadband_mps: s.deadband_mps,
+        max_speed: s.limits.max_speed,
+        max_accel: s.limits.max_accel,
+        max_jerk: s.limits.max_jerk,
+        stale_after_s: s.stale_after_s,
+        wall_margin_m: s.wall_margin_m,
+    }
+}
+
+fn robot_of(profile: &Profile) -> tactile_robot {
+    let r = profile.tool_to_base.matrix();
+    tactile_robot {
+        command_kind: match profile.kind {
+            CommandKind::Velocity => TACTILE_COMMAND_VELOCITY,
+            CommandKind::DeltaPose => TACTILE_COMMAND_DELTA_POSE,
+        },
+        rate_hz: profile.rate_hz,
+        max_speed: profile.limits.max_speed,
+        max_accel: profile.limits.max_accel,
+        max_jerk: profile.limits.max_jerk,
+        workspace_min: profile.workspace.min,
+        workspace_max: profile.workspace.max,
+        tool_to_base: std::array::from_fn(|i| r[(i / 3, i % 3)]),
+    }
+}
+
+impl Default for tactile_controller_options {
+    fn default() -> Self {
+        let panda = Profile::by_name("panda").map(|p| robot_of(&p));
+        tactile_controller_options {
+            struct_size: std::mem::size_of::<Self>() as u32,
+            pipeline: tactile_pipeline_options::default(),
+            shaping: shaping_default(),
+            robot: panda.unwrap_or(tactile_robot {
+                command_kind: TACTILE_COMMAND_DELTA_POSE,
+                rate_hz: 100.0,
+                max_speed: 1.0,
+                max_accel: 5.0,
+                max_jerk: 500.0,
+                workspace_min: [-0.25; 3],
+                workspace_max: [0.25; 3],
+                tool_to_base: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            }),
+        }
+    }
+}
+
+/// The host's robot seen through the `Embodiment` trait: state comes from
+/// the host, commands go back to it.
+struct HostRobot {
+    capabilities: Capabilities,
+    workspace: WorkspaceBox,
+    tool_to_base: Rotation3<f64>,
+    state: EmbodimentState,
+    command: Option<Command>,
+    stop: bool,
+}
+
+impl Embodiment for HostRobot {
+    fn name(&self) -> &str {
+        "host"
+    }
+    fn workspace(&self) -> WorkspaceBox {
+        self.workspace
+    }
+    fn capabilities(&self) -> Capabilities {
+        self.capabilities
+    }
+    fn state(&mut self) -> sdk::Result<EmbodimentState> {
+        Ok(self.state)
+    }
+    fn command(&mut self, command: &Command) -> sdk::Result<()> {
+        self.command = Some(*command);
+        Ok(())
+    }
+    fn stop(&mut self) -> sdk::Result<()> {
+        self.stop = true;
+        Ok(())
+    }
+}
+
+struct CommandSide {
+    stage: CommandStage,
+    robot: HostRobot,
+    synced: bool,
+}
+
+/// A step-form controller. Opaque. `tactile_controller_feed` (perception)
+/// and `tactile_controller_step` (commands) may run on two different
+/// threads at once; each of them one call at a time.
+pub struct tactile_controller {
+    perception: Mutex<(PerceptionStage<OnnxPolicy>, FramePair)>,
+    command: Mutex<CommandSide>,
+    latest: LatestValue<sdk::controller::TactileVelocity>,
+}
+
+fn robot_from(r: &tactile_robot) -> FfiResult<HostRobot> {
+    let invalid = |m: String| Failure::new(tactile_status::TACTILE_ERR_INVALID_ARGUMENT, m);
+    let kind = match r.command_kind {
+        TACTILE_COMMAND_VELOCITY => CommandKind::Velocity,
+        TACTILE_COMMAND_DELTA_POSE => CommandKind::DeltaPose,
+        k => {
+            return Err(invalid(format!(
+                "robot.command_kind {k} is not TACTILE_COMMAND_VELOCITY/DELTA_POSE"
+            )));
+        }
+    };
+    let m = Matrix3::from_row_slice(&r.tool_to_base);
+    let orthonormal = (m.transpose() * m - Matrix3::identity()).norm() < 1e-6
+        && (m.determinant() - 1.0).abs() < 1e-6;
+    if !orthonormal {
+        return Err(invalid(
+            "robot.tool_to_base is not a rotation matrix (row-major)".into(),
+        ));
+    }
+    let workspace = WorkspaceBox {
+        min: r.workspace_min,
+        max: r.workspace_max,
+    };
+    workspace.validate()?;
+    let limits = Limits {
+        max_speed: r.max_speed,
+        max_accel: r.max_accel,
+        max_jerk: r.max_jerk,
+    };
+    limits.validate("robot limits")?;
+    if !(r.rate_hz.is_finite() && r.rate_hz > 0.0) {
+        return Err(invalid(format!(
+            "robot.rate_hz {} must be positive",
+            r.rate_hz
+        )));
+    }
+    let centre = workspace.centre();
+    let tool_to_base = Rotation3::from_matrix_unchecked(m);
+    Ok(HostRobot {
+        capabilities: Capabilities {
+            kind,
+            rate_hz: r.rate_hz,
+            limits,
+        },
+        workspace,
+        tool_to_base,
+        state: EmbodimentState {
+            position: centre,
+            velocity: Vector3::zeros(),
+            tool_to_base,
+            time_ns: 0,
+        },
+        command: None,
+        stop: false,
+    })
+}
+
+/// Fills `options` with the defaults: the default pipeline, the default
+/// shaping, and a Panda-like robot. Thread safety: any thread.
+///
+/// # Safety
+/// `options` must be valid for writing one `tactile_controller_options`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn tactile_controller_options_default(
+    options: *mut tactile_controller_options,
+) -> tactile_status {
+    guard("tactile_controller_options_default", || {
+        // SAFETY: as the caller promises; NULL is refused.
+        *unsafe { out(options, "options") }? = tactile_controller_options::default();
+        Ok(())
+    })
+}
+
+/// Fills `robot` with one of the simulator's profiles (`"panda"`,
+/// `"gantry3d"`, `"lbr_med"`, `"duaro1"`, `"lbr_med_viscous"`).
+/// Thread safety: any thread.
+///
+/// # Safety
+/// `name` must be NUL-terminated; `robot` writable for one `tactile_robot`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn tactile_robot_from_profile(
+    name: *const c_char,
+    robot: *mut tactile_robot,
+) -> tactile_status {
+    guard("tactile_robot_from_profile", || {
+        // SAFETY: NUL-terminated as documented.
+        let name = unsafe { string(name, "name") }?;
+        // SAFETY: writable as documented.
+        let robot = unsafe { out(robot, "robot") }?;
+        *robot = robot_of(&Profile::by_name(name)?);
+        Ok(())
+    })
+}
+
+/// Builds a step-form controller around `policy`, whose ownership moves
+/// to the controller whether or not the call succeeds (do not free it).
+/// The policy must fit the pipeline of `options`. On failure `*out` is
+/// NULL. Thread safety: any thread.
+///
+/// # Safety
+/// `options` must be a valid options struct; `policy` a live policy
+/// handle; `out` writable for a pointer.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn tactile_controller_new(
+    options: *const tactile_controller_options,
+    policy: *mut tactile_policy,
+    out_controller: *mut *mut tactile_controller,
+) -> tactile_status {
+    guard("tactile_controller_new", || {
+        let policy = policy_api::take(policy);
+        // SAFETY: as the caller promises; NULL is refused.
+        let out_controller = unsafe { out(out_controller, "out") }?;
+        *out_controller = std::ptr::null_mut();
+        let policy = policy?;
+        // SAFETY: a size-prefixed options struct, as documented.
+        let opts = unsafe {
+            crate::args::options(
+                options,
+                tactile_controller_options::default(),
+                "controller options",
+            )
+        }?;
+        let pipeline = opts.pipeline.to_config()?;
+        let s = opts.shaping;
+        let shaping = ShapingConfig {
+            deadband_mps: s.deadband_mps,
+            limits: Limits {
+                max_speed: s.max_speed,
+                max_accel: s.max_accel,
+                max_jerk: s.max_jerk,
+            },
+            stale_after_s: s.stale_after_s,
+            wall_margin_m: s.wall_margin_m,
+        };
+        let mut robot = robot_from(&opts.robot)?;
+        let stage = CommandStage::new(shaping, &mut robot)?;
+        let perception = PerceptionStage::new(pipeline, policy.policy)?;
+        let (rows, cols) = (pipeline.image_rows, pipeline.image_cols);
+        let pair = FramePair {
+            left: Frame::blank(SensorId::Left, rows, cols),
+            right: Frame::blank(SensorId::Right, rows, cols),
+        };
+        *out_controller = handle::register(
+            Kind::Controller,
+            tactile_controller {
+                perception: Mutex::new((perception, pair)),
+                command: Mutex::new(CommandSide {
+                    stage,
+                    robot,
+                    synced: false,
+                }),
+                latest: LatestValue::new(),
+            },
+        );
+        Ok(())
+    })
+}
+
+/// Frees a controller and its policy. NULL, or a handle that is not live,
+/// is ignored. Thread safety: not while another call uses the handle.
+#[unsafe(no_mangle)]
+pub extern "C" fn tactile_controller_free(controller: *mut tactile_controller) {
+    let _ = guard("tactile_controller_free", || {
+        drop(handle::release(Kind::Controller, controller));
+        Ok(())
+    });
+}
+
+/// # Safety
+/// A live handle; the threading rule of the caller's function applies.
+unsafe fn controller<'a>(c: *mut tactile_controller) -> FfiResult<&'a tactile_controller> {
+    // SAFETY: the halves are behind their own mutexes, so shared access
+    // from the two allowed threads is sound.
+    unsafe { handle::get(Kind::Controller, c, "controller") }.map(|c| &*c)
+}
+
+/// Takes a synchronised pair (`len` bytes of RGB each) as the undeformed
+/// base (tare; call again to re-tare). Thread safety: the perception
+/// thread (with `tactile_controller_feed`).
+///
+/// # Safety
+/// `left`/`right` readable for `len` bytes.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn tactile_controller_tare(
+    controller: *mut tactile_controller,
+    left: *const u8,
+    right: *const u8,
+    len: usize,
+) -> tactile_status {
+    guard("tactile_controller_tare", || {
+        // SAFETY: live handle; perception half locked below.
+        let c = unsafe { self::controller(controller) }?;
+        let mut guard = c.perception.lock().unwrap_or_else(|e| e.into_inner());
+        let (stage, pair) = &mut *guard;
+        // SAFETY: readable for `len` bytes as documented.
+        unsafe { load_image(&mut pair.left.image, left, len, "left image") }?;
+        // SAFETY: as above.
+        unsafe { load_image(&mut pair.right.image, right, len, "right image") }?;
+        stage.tare(pair)?;
+        Ok(())
+    })
+}
+
+/// Runs perception and the policy on a new pair captured at `capture_ns`
+/// (monotonic ns, the clock `tactile_controller_step` is given) and makes
+/// the answer the newest for the command side. `perception` (may be NULL)
+/// receives the answer. A policy or perception failure is not an error of
+/// this call: the answer is marked invalid and the command side ramps to
+/// zero. Errors: `TACTILE_ERR_SHAPE` for wrong image lengths. Allocates
+/// nothing once warm. Thread safety: the perception thread.
+///
+/// # Safety
+/// `left`/`right` readable for `len` bytes; `perception` NULL or writable.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn tactile_controller_feed(
+    controller: *mut tactile_controller,
+    left: *const u8,
+    right: *const u8,
+    len: usize,
+    capture_ns: u64,
+    perception: *mut tactile_perception,
+) -> tactile_status {
+    guard("tactile_controller_feed", || {
+        // SAFETY: live handle; perception half locked below.
+        let c = unsafe { self::controller(controller) }?;
+        let mut guard = c.perception.lock().unwrap_or_else(|e| e.into_inner());
+        let (stage, pair) = &mut *guard;
+        // SAFETY: readable for `len` bytes as documented.
+        unsafe { load_image(&mut pair.left.image, left, len, "left image") }?;
+        // SAFETY: as above.
+        unsafe { load_image(&mut pair.right.image, right, len, "right image") }?;
+        pair.left.capture_ns = capture_ns;
+        pair.right.capture_ns = capture_ns;
+        let answer = stage.run(pair);
+        c.latest.publish(answer);
+        // SAFETY: NULL or writable as documented.
+        if let Some(p) = unsafe { perception.as_mut() } {
+            *p = tactile_perception {
+                valid: u32::from(answer.tool.is_some()),
+                velocity: answer.tool.map(Into::into).unwrap_or([0.0; 3]),
+                status: answer
+                    .error
+                    .map(Into::into)
+                    .unwrap_or(tactile_status::TACTILE_OK),
+            };
+        }
+        Ok(())
+    })
+}
+
+/// One command tick at `now_ns` with the robot's `state`: the newest
+/// answer goes through the watchdog, the frame mapping and the shaping;
+/// `command` receives what to send (velocity or delta-pose, or STOP: stop
+/// the robot and hold). Call at `robot.rate_hz`. The first call takes the
+/// state's position as the commanded position. Never blocks on the
+/// perception side; allocates nothing. Thread safety: the command thread.
+///
+/// # Safety
+/// `state` readable, `command` writable.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn tactile_controller_step(
+    controller: *mut tactile_controller,
+    state: *const tactile_robot_state,
+    now_ns: u64,
+    command: *mut tactile_command,
+) -> tactile_status {
+    guard("tactile_controller_step", || {
+        // SAFETY: live handle; command half locked below.
+        let c = unsafe { self::controller(controller) }?;
+        // SAFETY: readable as documented.
+        let state = *unsafe { slice(state, 1, "state") }?
+            .first()
+            .ok_or_else(|| Failure::null("state"))?;
+        // SAFETY: writable as documented.
+        let command = unsafe { out(command, "command") }?;
+        let position = Vector3::from(state.position);
+        let velocity = Vector3::from(state.velocity);
+        if position
+            .iter()
+            .chain(velocity.iter())
+            .any(|v| !v.is_finite())
+        {
+            return Err(Failure::new(
+                tactile_status::TACTILE_ERR_NON_FINITE,
+                "robot state has NaN or infinity",
+            ));
+        }
+        let mut side = c.command.lock().unwrap_or_else(|e| e.into_inner());
+        let CommandSide {
+            stage,
+            robot,
+            synced,
+        } = &mut *side;
+        robot.state = EmbodimentState {
+            position,
+            velocity,
+            tool_to_base: robot.tool_to_base,
+            time_ns: state.time_ns,
+        };
+        robot.command = None;
+        robot.stop = false;
+        if !*synced {
+            stage.sync_position(position);
+            *synced = true;
+        }
+        let report = stage.step(c.latest.latest(), now_ns, robot)?;
+        let (kind, value) = match (robot.stop, robot.command) {
+            (true, _) => (TACTILE_COMMAND_STOP, [0.0; 3]),
+            (false, Some(Command::Velocity(v))) => (TACTILE_COMMAND_VELOCITY, v.into()),
+            (false, Some(Command::DeltaPose(d))) => (TACTILE_COMMAND_DELTA_POSE, d.into()),
+            (false, None) => (TACTILE_COMMAND_NONE, [0.0; 3]),
+        };
+        *command = tactile_command {
+            kind,
+            value,
+            velocity: report.velocity.into(),
+            position: report.position.into(),
+            hold: match report.hold {
+                Hold::None => TACTILE_HOLD_NONE,
+                Hold::Stale => TACTILE_HOLD_STALE,
+                Hold::Fault => TACTILE_HOLD_FAULT,
+                Hold::Stopped => TACTILE_HOLD_STOPPED,
+            },
+        };
+        Ok(())
+    })
+}
+
+/// Stops: the next `tactile_controller_step` returns STOP, and every
+/// later one holds until `tactile_controller_resume`. Thread safety: the
+/// command thread.
+/// # Safety
+/// The handle's threading rule above.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn tactile_controller_stop(
+    controller: *mut tactile_controller,
+) -> tactile_status {
+    guard("tactile_controller_stop", || {
+        // SAFETY: live handle; command half locked below.
+        let c = unsafe { self::controller(controller) }?;
+        let mut side = c.command.lock().unwrap_or_else(|e| e.into_inner());
+        let CommandSide { stage, robot, .. } = &mut *side;
+        stage.stop(robot)?;
+        Ok(())
+    })
+}
+
+/// Clears a stop; the next step starts from the robot's reported position.
+/// Thread safety: the command thread.
+/// # Safety
+/// The handle's threading rule above.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn tactile_controller_resume(
+    controller: *mut tactile_controller,
+) -> tactile_status {
+    guard("tactile_controller_resume", || {
+        // SAFETY: live handle; command half locked below.
+        let c = unsafe { self::controller(controller) }?;
+        let mut side = c.command.lock().unwrap_or_else(|e| e.into_inner());
+        let CommandSide {
+            stage,
+            robot,
+            synced,
+        } = &mut *side;
+        stage.resume(robot)?;
+        *synced = false;
+        Ok(())
+    })
+}
+
+/// A closed-loop run in the simulated world (run form). Initialise with
+/// `tactile_sim_options_default`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct tactile_sim_options {
+    /// `sizeof(tactile_sim_options)`, set by the _default function.
+    pub struct_size: u32,
+    /// Robot profile name (NUL-terminated). Default "panda".
+    pub profile: *const c_char,
+    /// Simulated seconds. Default 2.
+    pub seconds: f64,
+    /// Non-zero: the operator guides to `goal`; zero: pushes with `push`.
+    pub use_goal: u32,
+    /// Constant push, tool frame, N. Default (3, 0, 0).
+    pub push: [f64; 3],
+    /// Goal, base frame, m.
+    pub goal: [f64; 3],
+    /// Seed of sensors and operator. Default 1.
+    pub seed: u64,
+    /// Sensors stop at this time, s; negative: never. Default -1.
+    pub stale_sensor_at_s: f64,
+    /// `TACTILE_MODE_*` of the pipeline. Default compat.
+    pub mode: u32,
+}
+
+impl Default for tactile_sim_options {
+    fn default() -> Self {
+        tactile_sim_options {
+            struct_size: std::mem::size_of::<Self>() as u32,
+            profile: c"panda".as_ptr(),
+            seconds: 2.0,
+            use_goal: 0,
+            push: [3.0, 0.0, 0.0],
+            goal: [0.0; 3],
+            seed: 1,
+            stale_sensor_at_s: -1.0,
+            mode: crate::pipeline::TACTILE_MODE_COMPAT,
+        }
+    }
+}
+
+/// The outcome of a simulated run.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct tactile_sim_report {
+    /// Command ticks.
+    pub ticks: u64,
+    /// Frame pairs perceived.
+    pub frames: u64,
+    /// Deadlines overrun (wall clock).
+    pub missed_deadlines: u64,
+    /// Start position, base frame, m.
+    pub start_position: [f64; 3],
+    /// Final position, base frame, m.
+    pub final_position: [f64; 3],
+    /// Largest commanded speed, m/s.
+    pub max_speed: f64,
+    /// p99 of the command step, microseconds.
+    pub tick_p99_us: f64,
+    /// Milliseconds from the stale-sensor fault to zero speed; -1 if none
+    /// was injected or the robot never stopped.
+    pub stopped_within_ms: f64,
+}
+
+/// Fills `options` with the defaults. Thread safety: any thread.
+///
+/// # Safety
+/// `options` must be writable for one `tactile_sim_options`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn tactile_sim_options_default(
+    options: *mut tactile_sim_options,
+) -> tactile_status {
+    guard("tactile_sim_options_default", || {
+        // SAFETY: as the caller promises; NULL is refused.
+        *unsafe { out(options, "options") }? = tactile_sim_options::default();
+        Ok(())
+    })
+}
+
+/// Runs the closed loop in simulation with `policy` (borrowed; NULL: the
+/// reference policy v = F / B) and writes the outcome to `report`. Blocks
+/// for the run (about real time or faster). Thread safety: any thread; the
+/// policy handle must not be used elsewhere during the call.
+///
+/// # Safety
+/// `options` a valid options struct; `policy` NULL or live; `report` writable.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn tactile_sim_run(
+    options: *const tactile_sim_options,
+    policy: *mut tactile_policy,
+    report: *mut tactile_sim_report,
+) -> tactile_status {
+    guard("tactile_sim_run", || {
+        // SAFETY: a size-prefixed options struct, as documented.
+        let opts =
+            unsafe { self::options(options, tactile_sim_options::default(), "sim options") }?;
+        // SAFETY: writable as documented.
+        let report = unsafe { out(report, "report") }?;
+        // SAFETY: NUL-terminated as documented.
+        let profile = Profile::by_name(unsafe { string(opts.profile, "profile") }?)?;
+        let mode = crate::pipeline::tactile_pipeline_options {
+            mode: opts.mode,
+            ..Default::default()
+        }
+        .to_config()?
+        .mode;
+        let operator = if opts.use_goal != 0 {
+            Operator::Goal(GoalSeeking::towards(Vector3::from(opts.goal)))
+        } else {
+            Operator::Push {
+                force_tool: Vector3::from(opts.push),
+            }
+        };
+        let faults = if opts.stale_sensor_at_s >= 0.0 {
+            vec![Fault {
+                kind: FaultKind::StaleSensor,
+                at_s: opts.stale_sensor_at_s,
+            }]
+        } else {
+            vec![]
+        };
+        let run = |pipeline: sdk::perception::PipelineConfig,
+                   profile: Profile,
+                   policy: &mut OnnxPolicy| {
+            let mut config = WorldConfig::new(profile, operator, pipeline);
+            config.seed = opts.seed;
+            config.faults = faults.clone();
+            run_closed_loop(config, policy, opts.seconds)
+        };
+        let result = if policy.is_null() {
+            let pipeline = sdk::perception::PipelineConfig {
+                mode,
+                ..Default::default()
+            };
+            let model = reference_policy_model(&pipeline, &profile.grasp, 30.0)?;
+            let mut p =
+                OnnxPolicy::from_bytes("reference", &model, &pipeline, &OnnxOptions::default())?;
+            run(pipeline, profile, &mut p)?
+        } else {
+            // SAFETY: a live handle, not used elsewhere during the call.
+            let p = unsafe { handle::get(Kind::Policy, policy, "policy") }?;
+            let contract = p.policy.contract();
+            let pipeline = sdk::perception::PipelineConfig {
+                mode: contract.preprocessing,
+                representation: contract.representation,
+                ..Default::default()
+            };
+            run(pipeline, profile, &mut p.policy)?
+        };
+        *report = tactile_sim_report {
+            ticks: result.ticks,
+            frames: result.frames,
+            missed_deadlines: result.missed_deadlines,
+            start_position: result.start_position,
+            final_position: result.final_position,
+            max_speed: result.max_speed,
+            tick_p99_us: result.tick_p99_us,
+            stopped_within_ms: result
+                .faults
+                .first()
+                .and_then(|f| f.stopped_within_ms)
+                .unwrap_or(-1.0),
+        };
+        Ok(())
+    })
+}

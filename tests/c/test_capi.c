@@ -1,0 +1,388 @@
+/* libtactile's C API from C99: the same tensors as the Rust API on the
+ * reference pairs, the policy and the controller in step form, and
+ * misuse (NULL pointers, short buffers, freed handles, two threads).
+ * Built -std=c99 -Wall -Wextra -Werror -pedantic, run under ASan+UBSan.
+ * Usage: test_capi FIXTURE_DIR */
+#define _POSIX_C_SOURCE 200809L
+#include <math.h>
+#include <pthread.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "tactile.h"
+
+static int failures = 0;
+static const char *fixtures = NULL;
+
+#define CHECK(cond)                                                                   \
+    do {                                                                              \
+        if (!(cond)) {                                                                \
+            fprintf(stderr, "%s:%d: CHECK failed: %s (last error: %s)\n", __FILE__,   \
+                    __LINE__, #cond, tactile_last_error());                           \
+            failures++;                                                               \
+        }                                                                             \
+    } while (0)
+#define CHECK_OK(call) CHECK((call) == TACTILE_OK)
+
+enum { ROWS = 320, COLS = 427, IMAGE = ROWS * COLS * 3, GRID = 13 * 18 };
+
+static void *read_file(const char *name, size_t *len) {
+    char path[1024];
+    FILE *f;
+    long size;
+    void *data;
+    snprintf(path, sizeof path, "%s/%s", fixtures, name);
+    f = fopen(path, "rb");
+    if (!f) {
+        fprintf(stderr, "cannot open %s\n", path);
+        exit(2);
+    }
+    fseek(f, 0, SEEK_END);
+    size = ftell(f);
+    fseek(f, 0, SEEK_SET);
+    data = malloc((size_t)size);
+    if (!data || fread(data, 1, (size_t)size, f) != (size_t)size) {
+        fprintf(stderr, "cannot read %s\n", path);
+        exit(2);
+    }
+    fclose(f);
+    *len = (size_t)size;
+    return data;
+}
+
+static unsigned char *image(const char *pair, const char *side, const char *which) {
+    char name[256];
+    size_t len;
+    unsigned char *data;
+    snprintf(name, sizeof name, "%s_%s_%s.rgb", pair, side, which);
+    data = read_file(name, &len);
+    if (len != IMAGE) {
+        fprintf(stderr, "%s: %zu bytes\n", name, len);
+        exit(2);
+    }
+    return data;
+}
+
+static float *floats(const char *name, size_t expect) {
+    size_t len;
+    float *data = read_file(name, &len);
+    if (len != expect * sizeof(float)) {
+        fprintf(stderr, "%s: %zu bytes, expected %zu floats\n", name, len, expect);
+        exit(2);
+    }
+    return data;
+}
+
+static double max_abs_diff(const float *a, const float *b, size_t n) {
+    double worst = 0.0;
+    size_t i;
+    for (i = 0; i < n; i++) {
+        double d = fabs((double)a[i] - (double)b[i]);
+        if (d > worst) worst = d;
+    }
+    return worst;
+}
+
+static void test_version(void) {
+    CHECK(strcmp(tactile_version(), "0.1.0") == 0);
+    CHECK(tactile_version_number() ==
+          TACTILE_VERSION_MAJOR * 10000 + TACTILE_VERSION_MINOR * 100 + TACTILE_VERSION_PATCH);
+    CHECK(tactile_last_error() != NULL);
+    CHECK(strcmp(tactile_status_name(TACTILE_ERR_SHAPE), "TACTILE_ERR_SHAPE") == 0);
+    CHECK(strcmp(tactile_status_name(999), "TACTILE_UNKNOWN_STATUS") == 0);
+}
+
+/* Every reference pair through the pipeline: bitwise the Rust answer,
+ * within 1e-3 of the lab's reference. */
+static void test_pipeline_reference(void) {
+    static const char *pairs[] = {"pair00", "pair01", "pair02"};
+    tactile_pipeline_options opts;
+    tactile_pipeline *p = NULL;
+    uint32_t shape[3] = {0, 0, 0};
+    float hhd[8 * GRID], sf[4 * GRID];
+    size_t k;
+    CHECK_OK(tactile_pipeline_options_default(&opts));
+    CHECK_OK(tactile_pipeline_new(&opts, &p));
+    CHECK_OK(tactile_pipeline_tensor_shape(p, shape));
+    CHECK(shape[0] == 8 && shape[1] == 13 && shape[2] == 18);
+    for (k = 0; k < sizeof pairs / sizeof *pairs; k++) {
+        char name[64];
+        unsigned char *lb = image(pairs[k], "left", "base"), *lc = image(pairs[k], "left", "current");
+        unsigned char *rb = image(pairs[k], "right", "base"), *rc = image(pairs[k], "right", "current");
+        float *rust_hhd, *rust_sf, *want_hhd, *want_sf;
+        CHECK_OK(tactile_pipeline_set_base(p, TACTILE_SIDE_LEFT, lb, IMAGE));
+        CHECK_OK(tactile_pipeline_set_base(p, TACTILE_SIDE_RIGHT, rb, IMAGE));
+        CHECK_OK(tactile_pipeline_process(p, lc, rc, IMAGE, hhd, 8 * GRID));
+        CHECK_OK(tactile_pipeline_shear_field(p, sf, 4 * GRID));
+        snprintf(name, sizeof name, "%s_rust_hhd.f32", pairs[k]);
+        rust_hhd = floats(name, 8 * GRID);
+        snprintf(name, sizeof name, "%s_rust_sf.f32", pairs[k]);
+        rust_sf = floats(name, 4 * GRID);
+        snprintf(name, sizeof name, "%s_expected_hhd.f32", pairs[k]);
+        want_hhd = floats(name, 8 * GRID);
+        snprintf(name, sizeof name, "%s_expected_sf.f32", pairs[k]);
+        want_sf = floats(name, 4 * GRID);
+        CHECK(memcmp(hhd, rust_hhd, sizeof hhd) == 0);
+        CHECK(memcmp(sf, rust_sf, sizeof sf) == 0);
+        CHECK(max_abs_diff(hhd, want_hhd, 8 * GRID) < 1e-3);
+        CHECK(max_abs_diff(sf, want_sf, 4 * GRID) < 1e-3);
+        free(lb), free(lc), free(rb), free(rc), free(rust_hhd), free(rust_sf), free(want_hhd), free(want_sf);
+    }
+    tactile_pipeline_free(p);
+}
+
+static void test_misuse(void) {
+    tactile_pipeline_options opts;
+    tactile_pipeline *p = NULL, *freed = NULL;
+    unsigned char *img = calloc(IMAGE, 1);
+    float small[10];
+    float hhd[8 * GRID];
+    uint32_t shape[3];
+    /* NULL pointers. */
+    CHECK(tactile_pipeline_options_default(NULL) == TACTILE_ERR_NULL_POINTER);
+    CHECK(tactile_pipeline_new(NULL, NULL) == TACTILE_ERR_NULL_POINTER);
+    CHECK(strstr(tactile_last_error(), "out is NULL") != NULL);
+    CHECK(tactile_pipeline_tensor_shape(NULL, shape) == TACTILE_ERR_NULL_POINTER);
+    CHECK_OK(tactile_pipeline_new(NULL, &p)); /* NULL options: the defaults */
+    CHECK(tactile_pipeline_set_base(p, TACTILE_SIDE_LEFT, NULL, IMAGE) == TACTILE_ERR_NULL_POINTER);
+    /* Processing before tare. */
+    CHECK(tactile_pipeline_process(p, img, img, IMAGE, hhd, 8 * GRID) == TACTILE_ERR_NOT_TARED);
+    /* Wrong lengths and a buffer too small. */
+    CHECK(tactile_pipeline_set_base(p, TACTILE_SIDE_LEFT, img, IMAGE - 1) == TACTILE_ERR_SHAPE);
+    CHECK_OK(tactile_pipeline_set_base(p, TACTILE_SIDE_LEFT, img, IMAGE));
+    CHECK_OK(tactile_pipeline_set_base(p, TACTILE_SIDE_RIGHT, img, IMAGE));
+    CHECK(tactile_pipeline_process(p, img, img, IMAGE, small, 10) == TACTILE_ERR_SHAPE);
+    CHECK(strstr(tactile_last_error(), "needs 1872") != NULL);
+    CHECK(tactile_pipeline_set_base(p, 7, img, IMAGE) == TACTILE_ERR_INVALID_ARGUMENT);
+    /* Options from a caller that did not initialise them. */
+    memset(&opts, 0, sizeof opts);
+    CHECK(tactile_pipeline_new(&opts, &freed) == TACTILE_ERR_INVALID_ARGUMENT);
+    CHECK(freed == NULL);
+    CHECK_OK(tactile_pipeline_options_default(&opts));
+    opts.mode = 42;
+    CHECK(tactile_pipeline_new(&opts, &freed) == TACTILE_ERR_INVALID_ARGUMENT);
+    /* A freed handle is refused, not used; freeing it twice is harmless. */
+    CHECK_OK(tactile_pipeline_options_default(&opts));
+    CHECK_OK(tactile_pipeline_new(&opts, &freed));
+    tactile_pipeline_free(freed);
+    CHECK(tactile_pipeline_tensor_shape(freed, shape) == TACTILE_ERR_INVALID_HANDLE);
+    tactile_pipeline_free(freed);
+    /* A handle of another kind is refused. */
+    CHECK(tactile_policy_input_shape((tactile_policy *)(void *)p, shape) == TACTILE_ERR_INVALID_HANDLE);
+    tactile_pipeline_free(p);
+    tactile_pipeline_free(NULL);
+    free(img);
+}
+
+/* Two threads, each with its own pipeline, as the header allows; each
+ * thread's last error is its own. */
+struct worker {
+    const char *pair;
+    int ok;
+    char error[128];
+};
+
+static void *worker_main(void *arg) {
+    struct worker *w = arg;
+    tactile_pipeline *p = NULL;
+    unsigned char *lb = image(w->pair, "left", "base"), *lc = image(w->pair, "left", "current");
+    unsigned char *rb = image(w->pair, "right", "base"), *rc = image(w->pair, "right", "current");
+    float out[8 * GRID], small[1];
+    char name[64];
+    float *rust;
+    int i;
+    w->ok = 1;
+    if (tactile_pipeline_new(NULL, &p) != TACTILE_OK) w->ok = 0;
+    if (tactile_pipeline_set_base(p, TACTILE_SIDE_LEFT, lb, IMAGE) != TACTILE_OK) w->ok = 0;
+    if (tactile_pipeline_set_base(p, TACTILE_SIDE_RIGHT, rb, IMAGE) != TACTILE_OK) w->ok = 0;
+    snprintf(name, sizeof name, "%s_rust_hhd.f32", w->pair);
+    rust = floats(name, 8 * GRID);
+    for (i = 0; i < 3; i++) {
+        if (tactile_pipeline_process(p, lc, rc, IMAGE, out, 8 * GRID) != TACTILE_OK) w->ok = 0;
+        if (memcmp(out, rust, sizeof out) != 0) w->ok = 0;
+    }
+    if (tactile_pipeline_process(p, lc, rc, IMAGE, small, 1) != TACTILE_ERR_SHAPE) w->ok = 0;
+    snprintf(w->error, sizeof w->error, "%s", tactile_last_error());
+    tactile_pipeline_free(p);
+    free(lb), free(lc), free(rb), free(rc), free(rust);
+    return NULL;
+}
+
+static void test_threads(void) {
+    pthread_t a, b;
+    struct worker wa = {"pair00", 0, ""}, wb = {"pair02", 0, ""};
+    tactile_pipeline *p = NULL;
+    /* This thread's last error is untouched by the workers' failures. */
+    CHECK(tactile_pipeline_tensor_shape(p, NULL) == TACTILE_ERR_NULL_POINTER);
+    CHECK(pthread_create(&a, NULL, worker_main, &wa) == 0);
+    CHECK(pthread_create(&b, NULL, worker_main, &wb) == 0);
+    pthread_join(a, NULL);
+    pthread_join(b, NULL);
+    CHECK(wa.ok && wb.ok);
+    CHECK(strstr(wa.error, "output buffer holds 1") != NULL);
+    CHECK(strstr(tactile_last_error(), "pipeline is NULL") != NULL);
+}
+
+static void test_policy(void) {
+    char path[1024];
+    tactile_policy *policy = NULL;
+    uint32_t shape[3];
+    const char *value = NULL;
+    float velocity[3], *tensor, *want;
+    snprintf(path, sizeof path, "%s/linear_hhd.onnx", fixtures);
+    CHECK_OK(tactile_policy_load(path, NULL, NULL, &policy));
+    CHECK_OK(tactile_policy_input_shape(policy, shape));
+    CHECK(shape[0] == 8 && shape[1] == 13 && shape[2] == 18);
+    CHECK_OK(tactile_policy_metadata(policy, "tactile.preprocessing", &value));
+    CHECK(value && strcmp(value, "compat") == 0);
+    CHECK(tactile_policy_metadata(policy, "tactile.colour", &value) == TACTILE_ERR_INVALID_ARGUMENT);
+    tensor = floats("pair00_rust_hhd.f32", 8 * GRID);
+    want = floats("rust_velocity.f32", 3);
+    CHECK_OK(tactile_policy_infer(policy, tensor, 8 * GRID, velocity));
+    CHECK(max_abs_diff(velocity, want, 3) < 1e-6);
+    CHECK(tactile_policy_infer(policy, tensor, 8 * GRID - 1, velocity) == TACTILE_ERR_SHAPE);
+    CHECK(tactile_policy_infer(policy, tensor, 8 * GRID, NULL) == TACTILE_ERR_NULL_POINTER);
+    tactile_policy_free(policy);
+    /* A model that breaks the contract for this pipeline names the field. */
+    {
+        tactile_pipeline_options fast;
+        CHECK_OK(tactile_pipeline_options_default(&fast));
+        fast.mode = TACTILE_MODE_FAST;
+        CHECK(tactile_policy_load(path, &fast, NULL, &policy) == TACTILE_ERR_MODEL);
+        CHECK(strstr(tactile_last_error(), "tactile.preprocessing") != NULL);
+        CHECK(policy == NULL);
+        CHECK(tactile_policy_load("/nonexistent.onnx", NULL, NULL, &policy) == TACTILE_ERR_IO);
+    }
+    free(tensor), free(want);
+}
+
+/* The controller in step form: the host owns the loop and the robot. */
+struct feeder {
+    tactile_controller *controller;
+    const unsigned char *left, *right;
+    int frames;
+    int ok;
+};
+
+static void *feeder_main(void *arg) {
+    struct feeder *f = arg;
+    int i;
+    f->ok = 1;
+    for (i = 0; i < f->frames; i++) {
+        tactile_perception answer;
+        if (tactile_controller_feed(f->controller, f->left, f->right, IMAGE, 1000000000ull, &answer) != TACTILE_OK)
+            f->ok = 0;
+        if (!answer.valid) f->ok = 0;
+    }
+    return NULL;
+}
+
+static void test_controller_step(void) {
+    char path[1024];
+    tactile_policy *policy = NULL;
+    tactile_controller_options opts;
+    tactile_controller *c = NULL;
+    tactile_robot_state state;
+    tactile_command cmd;
+    tactile_perception answer;
+    unsigned char *lb = image("pair01", "left", "base"), *lc = image("pair01", "left", "current");
+    unsigned char *rb = image("pair01", "right", "base"), *rc = image("pair01", "right", "current");
+    uint64_t now = 1000000000ull;
+    int i, moved = 0, stopped = 0;
+    pthread_t thread;
+    struct feeder feeder;
+    snprintf(path, sizeof path, "%s/linear_hhd.onnx", fixtures);
+    CHECK_OK(tactile_policy_load(path, NULL, NULL, &policy));
+    CHECK_OK(tactile_controller_options_default(&opts));
+    CHECK_OK(tactile_robot_from_profile("lbr_med", &opts.robot));
+    CHECK(opts.robot.command_kind == TACTILE_COMMAND_DELTA_POSE && opts.robot.rate_hz == 100.0);
+    CHECK_OK(tactile_controller_new(&opts, policy, &c)); /* the controller owns the policy now */
+    CHECK_OK(tactile_controller_tare(c, lb, rb, IMAGE));
+    CHECK_OK(tactile_controller_feed(c, lc, rc, IMAGE, now, &answer));
+    CHECK(answer.valid && answer.status == TACTILE_OK);
+    memset(&state, 0, sizeof state);
+    state.position[0] = 0.55, state.position[2] = 0.40;
+    for (i = 0; i < 4; i++) {
+        CHECK_OK(tactile_controller_step(c, &state, now + (uint64_t)i * 10000000ull, &cmd));
+        if (cmd.kind == TACTILE_COMMAND_DELTA_POSE && cmd.hold == TACTILE_HOLD_NONE &&
+            fabs(cmd.velocity[0]) + fabs(cmd.velocity[1]) + fabs(cmd.velocity[2]) > 0.0)
+            moved = 1;
+    }
+    CHECK(moved);
+    /* No new frames: the answer goes stale, the velocity ramps to zero and
+     * the host is told to stop the robot. */
+    for (i = 4; i < 40; i++) {
+        CHECK_OK(tactile_controller_step(c, &state, now + (uint64_t)i * 10000000ull, &cmd));
+        if (cmd.kind == TACTILE_COMMAND_STOP) stopped = 1;
+        CHECK(isfinite(cmd.value[0]) && isfinite(cmd.velocity[0]));
+    }
+    CHECK(stopped && cmd.hold == TACTILE_HOLD_STALE);
+    /* Feeding from another thread while this one steps, as the header allows. */
+    feeder.controller = c, feeder.left = lc, feeder.right = rc, feeder.frames = 4;
+    CHECK(pthread_create(&thread, NULL, feeder_main, &feeder) == 0);
+    for (i = 0; i < 20; i++) CHECK_OK(tactile_controller_step(c, &state, now, &cmd));
+    pthread_join(thread, NULL);
+    CHECK(feeder.ok);
+    /* Explicit stop holds until resumed; bad input is refused. */
+    CHECK_OK(tactile_controller_stop(c));
+    CHECK_OK(tactile_controller_step(c, &state, now, &cmd));
+    CHECK(cmd.hold == TACTILE_HOLD_STOPPED);
+    CHECK_OK(tactile_controller_resume(c));
+    state.position[1] = NAN;
+    CHECK(tactile_controller_step(c, &state, now, &cmd) == TACTILE_ERR_NON_FINITE);
+    CHECK(tactile_controller_feed(c, lc, rc, 5, now, NULL) == TACTILE_ERR_SHAPE);
+    CHECK(tactile_controller_new(&opts, NULL, NULL) == TACTILE_ERR_NULL_POINTER);
+    tactile_controller_free(c);
+    CHECK(tactile_controller_step(c, &state, now, &cmd) == TACTILE_ERR_INVALID_HANDLE);
+    free(lb), free(lc), free(rb), free(rc);
+}
+
+static void test_synthetic_and_sim(void) {
+    tactile_synthetic *s = NULL;
+    tactile_frame_info info;
+    unsigned char *a = malloc(IMAGE), *b = malloc(IMAGE);
+    tactile_sim_options sim;
+    tactile_sim_report report;
+    CHECK_OK(tactile_synthetic_new(TACTILE_SIDE_LEFT, 7, ROWS, COLS, &s));
+    CHECK_OK(tactile_synthetic_read(s, a, IMAGE, &info));
+    CHECK(info.seq == 0);
+    CHECK_OK(tactile_synthetic_set_load(s, 2.0, 0.0, 5.0, 0.0));
+    CHECK_OK(tactile_synthetic_read(s, b, IMAGE, &info));
+    CHECK(info.seq == 1 && info.receive_ns > info.capture_ns);
+    CHECK(memcmp(a, b, IMAGE) != 0);
+    CHECK(tactile_synthetic_read(s, b, IMAGE - 3, NULL) == TACTILE_ERR_SHAPE);
+    CHECK(tactile_synthetic_set_load(s, NAN, 0, 0, 0) == TACTILE_ERR_NON_FINITE);
+    tactile_synthetic_free(s);
+    /* Run form: half a second of the reference policy on a simulated gantry. */
+    CHECK_OK(tactile_sim_options_default(&sim));
+    sim.profile = "gantry3d";
+    sim.seconds = 0.5;
+    sim.mode = TACTILE_MODE_FAST;
+    CHECK_OK(tactile_sim_run(&sim, NULL, &report));
+    CHECK(report.ticks == 10 && report.final_position[1] > report.start_position[1]);
+    sim.profile = "ur5";
+    CHECK(tactile_sim_run(&sim, NULL, &report) == TACTILE_ERR_INVALID_ARGUMENT);
+    free(a), free(b);
+}
+
+int main(int argc, char **argv) {
+    if (argc != 2) {
+        fprintf(stderr, "usage: %s FIXTURE_DIR\n", argv[0]);
+        return 2;
+    }
+    fixtures = argv[1];
+    test_version();
+    test_pipeline_reference();
+    test_misuse();
+    test_threads();
+    test_policy();
+    test_controller_step();
+    test_synthetic_and_sim();
+    if (failures) {
+        fprintf(stderr, "test_capi: %d checks failed\n", failures);
+        return 1;
+    }
+    printf("test_capi: all checks passed\n");
+    return 0;
+}
