@@ -10,7 +10,10 @@ CARGO ?= cargo
 VENV_PY := .venv/bin/python
 export ORT_DYLIB_PATH ?= $(CURDIR)/.deps/onnxruntime/lib/libonnxruntime.so
 
-.PHONY: setup demo test lint bench compare clean lib header check-abi test-c
+.PHONY: setup demo test lint bench compare clean lib header check-abi test-c test-cpp install
+
+PREFIX ?= /usr/local
+PROFILE ?= release
 
 CC ?= cc
 CXX ?= c++
@@ -30,7 +33,7 @@ lint: setup
 test: lint
 	$(CARGO) test --workspace --quiet
 	$(VENV_PY) bench/python_pipeline.py --check
-	$(MAKE) --no-print-directory test-c check-abi
+	$(MAKE) --no-print-directory test-cpp check-abi
 
 # libtactile.so with only tactile_* exported (see scripts/link-libtactile.sh).
 lib: setup
@@ -51,6 +54,25 @@ test-c: lib
 		UBSAN_OPTIONS=print_stacktrace=1 out/test_capi out/c-fixtures
 	for std in c99 c11; do $(CC) -std=$$std $(CWARN) -Iinclude -c tests/c/header_only.c -o /dev/null || exit 1; done
 	for std in c++11 c++17; do $(CXX) -std=$$std $(CWARN) -Iinclude -c tests/c/header_only.cpp -o /dev/null || exit 1; done
+	$(CC) -std=c99 $(CWARN) -Iinclude examples/c/pipeline_step.c -o out/pipeline_step \
+		-Lout/lib -ltactile -Wl,-rpath,$(CURDIR)/out/lib
+	out/pipeline_step out/c-fixtures
+
+# Install the library, headers, CMake package and tactile.pc under PREFIX.
+install:
+	$(CARGO) build --quiet $(if $(filter release,$(PROFILE)),--release) -p tactile-capi
+	scripts/install.sh $(PREFIX) $(PROFILE)
+
+# The C++ wrapper through the installed CMake package (and pkg-config).
+test-cpp: test-c
+	$(MAKE) --no-print-directory install PREFIX=$(CURDIR)/out/prefix PROFILE=debug
+	cmake -S tests/cpp -B out/cpp-build -DCMAKE_PREFIX_PATH=$(CURDIR)/out/prefix -DCMAKE_BUILD_TYPE=Debug >/dev/null
+	cmake --build out/cpp-build -j2 >/dev/null
+	LD_LIBRARY_PATH=$(CURDIR)/out/prefix/lib out/cpp-build/test_cpp out/c-fixtures
+	LD_LIBRARY_PATH=$(CURDIR)/out/prefix/lib out/cpp-build/pipeline_step_cpp out/c-fixtures
+	PKG_CONFIG_PATH=$(CURDIR)/out/prefix/lib/pkgconfig $(CC) -std=c99 $(CWARN) examples/c/pipeline_step.c \
+		-o out/pipeline_step_pc $$(PKG_CONFIG_PATH=$(CURDIR)/out/prefix/lib/pkgconfig pkg-config --cflags --libs tactile)
+	LD_LIBRARY_PATH=$(CURDIR)/out/prefix/lib out/pipeline_step_pc out/c-fixtures >/dev/null
 
 # The committed header and ABI baseline match what the sources build.
 check-abi: lib

@@ -1,0 +1,234 @@
+// libtactile for C++17: RAII handles, exceptions that carry the status and
+// the library's message, spans instead of raw pointer/length pairs.
+// Header-only over tactile.h; link tactile::tactile (CMake) or -ltactile.
+//
+// Threading is the C API's: one call at a time per object, except that a
+// Controller's feed() and step() may run on two threads at once.
+#ifndef TACTILE_HPP
+#define TACTILE_HPP
+
+#include <tactile.h>
+
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <type_traits>
+#include <utility>
+#include <vector>
+
+namespace tactile {
+
+/// A failed call: the status code and the library's message.
+class Error : public std::runtime_error {
+public:
+    Error(tactile_status status, const std::string &message)
+        : std::runtime_error(message), status_(status) {}
+    /// The TACTILE_ERR_* code.
+    tactile_status status() const noexcept { return status_; }
+    /// Its name, e.g. "TACTILE_ERR_SHAPE".
+    const char *name() const noexcept { return tactile_status_name(static_cast<int32_t>(status_)); }
+
+private:
+    tactile_status status_;
+};
+
+namespace detail {
+inline void check(tactile_status status) {
+    if (status != TACTILE_OK) throw Error(status, tactile_last_error());
+}
+template <class T, void (*Free)(T *)> struct Deleter {
+    void operator()(T *p) const noexcept { Free(p); }
+};
+template <class T, void (*Free)(T *)> using Handle = std::unique_ptr<T, Deleter<T, Free>>;
+}  // namespace detail
+
+/// A view of contiguous elements (std::span is C++20).
+template <class T> class Span {
+public:
+    Span(T *data, std::size_t size) noexcept : data_(data), size_(size) {}
+    // Implicit on purpose: vectors and arrays pass straight in.
+    template <class C, class = decltype(std::declval<C &>().data())>
+    Span(C &c) noexcept : data_(c.data()), size_(c.size()) {}
+    template <class C, class = decltype(std::declval<const C &>().data())>
+    Span(const C &c) noexcept : data_(c.data()), size_(c.size()) {}
+    T *data() const noexcept { return data_; }
+    std::size_t size() const noexcept { return size_; }
+
+private:
+    T *data_;
+    std::size_t size_;
+};
+
+enum class Side : uint32_t { Left = TACTILE_SIDE_LEFT, Right = TACTILE_SIDE_RIGHT };
+
+/// The library's version string ("0.1.0").
+inline std::string version() { return tactile_version(); }
+
+/// Pipeline options with the library's defaults (compat, HHD, 320x427).
+inline tactile_pipeline_options pipeline_defaults() {
+    tactile_pipeline_options o;
+    detail::check(tactile_pipeline_options_default(&o));
+    return o;
+}
+
+/// The perception pipeline: images in, tensors out.
+class Pipeline {
+public:
+    explicit Pipeline(const tactile_pipeline_options &options = pipeline_defaults()) {
+        tactile_pipeline *p = nullptr;
+        detail::check(tactile_pipeline_new(&options, &p));
+        handle_.reset(p);
+    }
+    /// [channels, rows, cols] of the output tensor.
+    std::array<uint32_t, 3> tensor_shape() const {
+        std::array<uint32_t, 3> s{};
+        detail::check(tactile_pipeline_tensor_shape(handle_.get(), s.data()));
+        return s;
+    }
+    std::size_t tensor_size() const {
+        auto s = tensor_shape();
+        return std::size_t{s[0]} * s[1] * s[2];
+    }
+    /// Sets (or replaces) a side's base image: rows x cols x 3 RGB bytes.
+    void set_base(Side side, Span<const uint8_t> rgb) {
+        detail::check(tactile_pipeline_set_base(handle_.get(), static_cast<uint32_t>(side), rgb.data(), rgb.size()));
+    }
+    /// Processes a pair into `out` (at least tensor_size() floats).
+    void process(Span<const uint8_t> left, Span<const uint8_t> right, Span<float> out) {
+        if (left.size() != right.size())
+            throw Error(TACTILE_ERR_SHAPE, "left and right images differ in size");
+        detail::check(tactile_pipeline_process(handle_.get(), left.data(), right.data(), left.size(), out.data(),
+                                               out.size()));
+    }
+    /// Processes a pair into a new vector.
+    std::vector<float> process(Span<const uint8_t> left, Span<const uint8_t> right) {
+        std::vector<float> out(tensor_size());
+        process(left, right, Span<float>(out));
+        return out;
+    }
+    /// The last tick's shear field, [4, rows, cols].
+    std::vector<float> shear_field() const {
+        auto s = tensor_shape();
+        std::vector<float> out(std::size_t{4} * s[1] * s[2]);
+        detail::check(tactile_pipeline_shear_field(handle_.get(), out.data(), out.size()));
+        return out;
+    }
+    tactile_pipeline *get() const noexcept { return handle_.get(); }
+
+private:
+    detail::Handle<tactile_pipeline, tactile_pipeline_free> handle_;
+};
+
+/// A policy model checked against a pipeline configuration.
+class Policy {
+public:
+    static Policy load(const std::string &path, const tactile_pipeline_options &pipeline = pipeline_defaults()) {
+        tactile_policy *p = nullptr;
+        detail::check(tactile_policy_load(path.c_str(), &pipeline, nullptr, &p));
+        return Policy(p);
+    }
+    std::array<uint32_t, 3> input_shape() const {
+        std::array<uint32_t, 3> s{};
+        detail::check(tactile_policy_input_shape(handle_.get(), s.data()));
+        return s;
+    }
+    /// A contract metadata property ("tactile.preprocessing", ...).
+    std::string metadata(const std::string &key) const {
+        const char *value = nullptr;
+        detail::check(tactile_policy_metadata(handle_.get(), key.c_str(), &value));
+        return value;
+    }
+    /// Tool-frame velocity, m/s, for one tensor of the input's size.
+    std::array<float, 3> infer(Span<const float> tensor) {
+        std::array<float, 3> v{};
+        detail::check(tactile_policy_infer(handle_.get(), tensor.data(), tensor.size(), v.data()));
+        return v;
+    }
+    tactile_policy *get() const noexcept { return handle_.get(); }
+    /// Gives up ownership (the controller takes it).
+    tactile_policy *release() noexcept { return handle_.release(); }
+
+private:
+    explicit Policy(tactile_policy *p) : handle_(p) {}
+    detail::Handle<tactile_policy, tactile_policy_free> handle_;
+};
+
+/// Controller options with the library's defaults (a Panda-like robot).
+inline tactile_controller_options controller_defaults() {
+    tactile_controller_options o;
+    detail::check(tactile_controller_options_default(&o));
+    return o;
+}
+
+/// The robot description of a simulator profile ("panda", "gantry3d", ...).
+inline tactile_robot robot_profile(const std::string &name) {
+    tactile_robot r;
+    detail::check(tactile_robot_from_profile(name.c_str(), &r));
+    return r;
+}
+
+/// The controller in step form: the host owns the loop and the robot.
+class Controller {
+public:
+    Controller(const tactile_controller_options &options, Policy &&policy) {
+        tactile_controller *c = nullptr;
+        // The controller owns the policy from here on, success or not.
+        detail::check(tactile_controller_new(&options, policy.release(), &c));
+        handle_.reset(c);
+    }
+    void tare(Span<const uint8_t> left, Span<const uint8_t> right) {
+        detail::check(tactile_controller_tare(handle_.get(), left.data(), right.data(), left.size()));
+    }
+    /// Perception and policy on a new pair; the answer (valid or not).
+    tactile_perception feed(Span<const uint8_t> left, Span<const uint8_t> right, uint64_t capture_ns) {
+        tactile_perception p{};
+        detail::check(tactile_controller_feed(handle_.get(), left.data(), right.data(), left.size(), capture_ns, &p));
+        return p;
+    }
+    /// One command tick: what to send to the robot.
+    tactile_command step(const tactile_robot_state &state, uint64_t now_ns) {
+        tactile_command c{};
+        detail::check(tactile_controller_step(handle_.get(), &state, now_ns, &c));
+        return c;
+    }
+    void stop() { detail::check(tactile_controller_stop(handle_.get())); }
+    void resume() { detail::check(tactile_controller_resume(handle_.get())); }
+    tactile_controller *get() const noexcept { return handle_.get(); }
+
+private:
+    detail::Handle<tactile_controller, tactile_controller_free> handle_;
+};
+
+/// A synthetic GelSlim (ground truth without hardware).
+class Synthetic {
+public:
+    Synthetic(Side side, uint64_t seed, uint32_t rows = 320, uint32_t cols = 427) : rows_(rows), cols_(cols) {
+        tactile_synthetic *s = nullptr;
+        detail::check(tactile_synthetic_new(static_cast<uint32_t>(side), seed, rows, cols, &s));
+        handle_.reset(s);
+    }
+    void set_load(double shear_u, double shear_v, double normal, double torsion) {
+        detail::check(tactile_synthetic_set_load(handle_.get(), shear_u, shear_v, normal, torsion));
+    }
+    tactile_frame_info read(Span<uint8_t> rgb) {
+        tactile_frame_info info{};
+        detail::check(tactile_synthetic_read(handle_.get(), rgb.data(), rgb.size(), &info));
+        return info;
+    }
+    std::vector<uint8_t> read() {
+        std::vector<uint8_t> rgb(std::size_t{rows_} * cols_ * 3);
+        read(Span<uint8_t>(rgb));
+        return rgb;
+    }
+
+private:
+    uint32_t rows_, cols_;
+    detail::Handle<tactile_synthetic, tactile_synthetic_free> handle_;
+};
+
+}  // namespace tactile
+
+#endif  // TACTILE_HPP

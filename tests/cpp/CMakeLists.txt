@@ -1,0 +1,13 @@
+# The C++ wrapper as a user's project sees it: find the installed package.
+cmake_minimum_required(VERSION 3.16)
+project(tactile_cpp_test CXX)
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+find_package(tactile 0.1 CONFIG REQUIRED)
+find_package(Threads REQUIRED)
+add_compile_options(-Wall -Wextra -Werror -pedantic)
+add_executable(test_cpp test_cpp.cpp)
+target_link_libraries(test_cpp PRIVATE tactile::tactile Threads::Threads)
+add_executable(pipeline_step_cpp ../../examples/cpp/pipeline_step.cpp)
+target_link_libraries(pipeline_step_cpp PRIVATE tactile::tactile)

@@ -1,0 +1,154 @@
+// The C++ wrapper: same tensors as Rust, exceptions with status and
+// message, RAII, the controller in step form, two threads.
+// Usage: test_cpp FIXTURE_DIR
+#include <tactile.hpp>
+
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <iterator>
+#include <string>
+#include <thread>
+#include <vector>
+
+namespace {
+
+int failures = 0;
+std::string fixtures;
+
+#define CHECK(cond)                                                                            \
+    do {                                                                                       \
+        if (!(cond)) {                                                                         \
+            std::fprintf(stderr, "%s:%d: CHECK failed: %s\n", __FILE__, __LINE__, #cond);      \
+            ++failures;                                                                        \
+        }                                                                                      \
+    } while (0)
+
+template <class T> std::vector<T> read(const std::string &name) {
+    std::ifstream in(fixtures + "/" + name, std::ios::binary);
+    if (!in) {
+        std::fprintf(stderr, "cannot open %s\n", name.c_str());
+        std::exit(2);
+    }
+    std::vector<char> bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    std::vector<T> out(bytes.size() / sizeof(T));
+    std::memcpy(out.data(), bytes.data(), out.size() * sizeof(T));
+    return out;
+}
+
+std::vector<uint8_t> image(const std::string &pair, const char *side, const char *which) {
+    return read<uint8_t>(pair + "_" + side + "_" + which + ".rgb");
+}
+
+template <class F> tactile_status status_of(F &&f) {
+    try {
+        f();
+    } catch (const tactile::Error &e) {
+        CHECK(std::strlen(e.what()) > 0);
+        return e.status();
+    }
+    return TACTILE_OK;
+}
+
+void test_pipeline() {
+    tactile::Pipeline pipeline;
+    CHECK(pipeline.tensor_shape() == (std::array<uint32_t, 3>{8, 13, 18}));
+    for (const char *pair : {"pair00", "pair01", "pair02"}) {
+        auto lb = image(pair, "left", "base"), lc = image(pair, "left", "current");
+        auto rb = image(pair, "right", "base"), rc = image(pair, "right", "current");
+        pipeline.set_base(tactile::Side::Left, lb);
+        pipeline.set_base(tactile::Side::Right, rb);
+        auto hhd = pipeline.process(lc, rc);
+        CHECK(hhd == read<float>(std::string(pair) + "_rust_hhd.f32"));
+        CHECK(pipeline.shear_field() == read<float>(std::string(pair) + "_rust_sf.f32"));
+    }
+}
+
+void test_errors() {
+    tactile::Pipeline pipeline;
+    std::vector<uint8_t> small(10);
+    CHECK(status_of([&] { pipeline.set_base(tactile::Side::Left, small); }) == TACTILE_ERR_SHAPE);
+    std::vector<uint8_t> img(320 * 427 * 3);
+    CHECK(status_of([&] { pipeline.process(img, img); }) == TACTILE_ERR_NOT_TARED);
+    try {
+        tactile::Policy::load("/nonexistent.onnx");
+        CHECK(false);
+    } catch (const tactile::Error &e) {
+        CHECK(e.status() == TACTILE_ERR_IO);
+        CHECK(std::string(e.name()) == "TACTILE_ERR_IO");
+        CHECK(std::string(e.what()).find("/nonexistent.onnx") != std::string::npos);
+    }
+    auto options = tactile::pipeline_defaults();
+    options.mode = 99;
+    CHECK(status_of([&] { tactile::Pipeline bad(options); }) == TACTILE_ERR_INVALID_ARGUMENT);
+}
+
+void test_policy_and_controller() {
+    auto policy = tactile::Policy::load(fixtures + "/linear_hhd.onnx");
+    CHECK(policy.metadata("tactile.representation") == "hhd");
+    auto velocity = policy.infer(read<float>("pair00_rust_hhd.f32"));
+    auto want = read<float>("rust_velocity.f32");
+    for (int i = 0; i < 3; ++i) CHECK(std::fabs(velocity[i] - want[i]) < 1e-6f);
+
+    auto options = tactile::controller_defaults();
+    options.robot = tactile::robot_profile("gantry3d");
+    tactile::Controller controller(options, std::move(policy));
+    CHECK(policy.get() == nullptr);  // moved into the controller
+    auto lb = image("pair01", "left", "base"), lc = image("pair01", "left", "current");
+    auto rb = image("pair01", "right", "base"), rc = image("pair01", "right", "current");
+    controller.tare(lb, rb);
+    uint64_t now = 5000000000ull;
+    tactile_robot_state state{};
+    state.position[0] = 0.11, state.position[1] = 0.11, state.position[2] = 0.1;
+    // Feeding on another thread while stepping here.
+    std::thread feeder([&] {
+        for (int i = 0; i < 3; ++i) CHECK(controller.feed(lc, rc, now).valid);
+    });
+    feeder.join();
+    bool moved = false;
+    for (int i = 0; i < 3; ++i) {
+        auto cmd = controller.step(state, now + static_cast<uint64_t>(i) * 50000000ull / 2);
+        moved = moved || (cmd.kind == TACTILE_COMMAND_DELTA_POSE && cmd.hold == TACTILE_HOLD_NONE);
+    }
+    CHECK(moved);
+    controller.stop();
+    CHECK(controller.step(state, now).hold == TACTILE_HOLD_STOPPED);
+}
+
+void test_synthetic_threads() {
+    std::vector<float> a, b;
+    std::thread ta([&] {
+        tactile::Synthetic s(tactile::Side::Left, 3);
+        s.set_load(1.0, 0.0, 2.0, 0.0);
+        auto img = s.read();
+        a.assign(img.begin(), img.begin() + 100);
+    });
+    std::thread tb([&] {
+        tactile::Synthetic s(tactile::Side::Left, 3);
+        s.set_load(1.0, 0.0, 2.0, 0.0);
+        auto img = s.read();
+        b.assign(img.begin(), img.begin() + 100);
+    });
+    ta.join();
+    tb.join();
+    CHECK(!a.empty() && a == b);  // deterministic by seed, thread or not
+}
+
+}  // namespace
+
+int main(int argc, char **argv) {
+    if (argc != 2) return 2;
+    fixtures = argv[1];
+    CHECK(tactile::version() == "0.1.0");
+    test_pipeline();
+    test_errors();
+    test_policy_and_controller();
+    test_synthetic_threads();
+    if (failures) {
+        std::fprintf(stderr, "test_cpp: %d checks failed\n", failures);
+        return 1;
+    }
+    std::printf("test_cpp: all checks passed\n");
+    return 0;
+}
