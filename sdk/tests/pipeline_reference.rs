@@ -91,6 +91,10 @@ fn fast_mode_tracks_compat_on_the_reference_pairs() {
         let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
         let diff: Vec<f64> = compat.iter().zip(&fast).map(|(a, b)| a - b).collect();
         let rel = rms(&diff) / rms(&compat);
+        eprintln!(
+            "{name}: fast vs compat shear field, relative RMS {:.2} %",
+            rel * 100.0
+        );
         assert!(
             rel < 0.1,
             "{name}: fast differs from compat by {:.1} % RMS",

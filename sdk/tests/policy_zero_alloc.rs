@@ -12,10 +12,6 @@
 //!
 //! Its own test binary without the libtest harness, so no other test or
 //! harness thread allocates while it counts.
-#![allow(unsafe_code)] // the counting allocator
-
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicU64, Ordering};
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -25,36 +21,10 @@ use tactile::policy::{
     ModelMetadata, OnnxOptions, OnnxPolicy, Policy, SfeMlpWeights, mlp_model, sfe_mlp_model,
 };
 
-struct Counting;
+#[path = "common/counting_alloc.rs"]
+mod counting_alloc;
 
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-
-// SAFETY: every call forwards to the system allocator with the caller's
-// arguments unchanged; counting touches only an atomic.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+use counting_alloc::allocations;
 
 const CALLS: usize = 50;
 
@@ -127,12 +97,12 @@ fn check(name: &str, policy: &mut OnnxPolicy, forward: &dyn Fn(&[f32]) -> Vec<f6
     for t in inputs.iter().take(3) {
         policy.infer(t).unwrap();
     }
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let before = allocations();
     for (t, out) in inputs.iter().zip(got.iter_mut()) {
         // An error would allocate its message; it shows as NaN below.
         *out = policy.infer(t).unwrap_or([f32::NAN; 3]);
     }
-    let during = ALLOCATIONS.load(Ordering::SeqCst) - before;
+    let during = allocations() - before;
     println!("{name}: {during} Rust heap allocations in {CALLS} warm infer calls");
     assert_eq!(during, 0, "{name}: a warm infer allocated");
     // Every call gave its own input's answer.
@@ -186,14 +156,11 @@ fn main() {
         (random(&mut rng, 3 * 16, 0.3), random(&mut rng, 3, 0.1)),
     ];
     let bytes = mlp_model(shape, &meta, &layers);
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let before = allocations();
     let mut policy =
         OnnxPolicy::from_bytes("mlp.onnx", &bytes, &config, &OnnxOptions::default()).unwrap();
     // The counter works: loading a model allocates.
-    assert!(
-        ALLOCATIONS.load(Ordering::SeqCst) - before > 10,
-        "the allocator is not counting"
-    );
+    assert!(allocations() - before > 10, "the allocator is not counting");
     let forward = |x: &[f32]| {
         let mut h = dense(
             &layers[0].0,

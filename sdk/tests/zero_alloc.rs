@@ -3,46 +3,16 @@
 //!
 //! Its own test binary without the libtest harness, so no other test or
 //! harness thread allocates while it counts.
-#![allow(unsafe_code)] // the counting allocator
-
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicU64, Ordering};
 
 use tactile::frame::SensorId;
 use tactile::perception::{Mode, Pipeline, PipelineConfig, Representation};
 use tactile::sensor::TactileSensor;
 use tactile::sensor::synthetic::{ContactLoad, SyntheticConfig, SyntheticGelSlim};
 
-struct Counting;
+#[path = "common/counting_alloc.rs"]
+mod counting_alloc;
 
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
-
-// SAFETY: every call forwards to the system allocator with the caller's
-// arguments unchanged; counting touches only an atomic.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+use counting_alloc::allocations;
 
 fn check(mode: Mode, representation: Representation, parallel: bool) {
     let config = PipelineConfig {
@@ -51,13 +21,10 @@ fn check(mode: Mode, representation: Representation, parallel: bool) {
         parallel,
         ..PipelineConfig::default()
     };
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let before = allocations();
     let mut pipeline = Pipeline::new(config).unwrap();
     // The counter works: building the pipeline allocates its buffers.
-    assert!(
-        ALLOCATIONS.load(Ordering::SeqCst) - before > 10,
-        "the allocator is not counting"
-    );
+    assert!(allocations() - before > 10, "the allocator is not counting");
     let mut left = SyntheticGelSlim::new(SyntheticConfig::new(SensorId::Left, 1)).unwrap();
     let mut right = SyntheticGelSlim::new(SyntheticConfig::new(SensorId::Right, 2)).unwrap();
     let (mut l, mut r) = (left.read().unwrap(), right.read().unwrap());
@@ -71,15 +38,15 @@ fn check(mode: Mode, representation: Representation, parallel: bool) {
     left.set_load(load);
     right.set_load(load);
     // Rendering a frame allocates nothing either (it writes into the frame).
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let before = allocations();
     left.read_into(&mut l).unwrap();
     right.read_into(&mut r).unwrap();
-    let render = ALLOCATIONS.load(Ordering::SeqCst) - before;
+    let render = allocations() - before;
     // Warm up: the first ticks may touch lazily initialised state.
     for _ in 0..3 {
         pipeline.process(&l.image, &r.image).unwrap();
     }
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let before = allocations();
     let ticks = 40;
     for k in 0..ticks {
         // Some ticks with the caller late, so both sides of the hand-over
@@ -89,7 +56,7 @@ fn check(mode: Mode, representation: Representation, parallel: bool) {
         }
         pipeline.process(&l.image, &r.image).unwrap();
     }
-    let during = ALLOCATIONS.load(Ordering::SeqCst) - before;
+    let during = allocations() - before;
     let name = format!(
         "{}/{}/{}",
         mode,
