@@ -2,7 +2,10 @@
 # Checks libtactile's ABI against the committed baseline (capi/abi/):
 #  - the exported dynamic symbols (only tactile_*, and exactly the baseline's),
 #  - every struct's size and field offsets and every constant's value, as
-#    the C compiler sees them through the header.
+#    the C compiler sees them through the header,
+#  - abi-compliance-checker's verdict on the header and library against the
+#    baseline's ABI dump (GCC reads the header; the Rust side's DWARF, which
+#    abi-dumper would read, does not describe the C types).
 # A difference fails unless TACTILE_VERSION_MAJOR differs from the
 # baseline's (an intended break: then write a new baseline).
 #
@@ -45,6 +48,15 @@ PY
     cc -std=c99 -Wall -Werror -o "$WORK/layout" "$WORK/layout.c" && "$WORK/layout"
 }
 
+# abi-compliance-checker's dump of a header and the library.
+acc_dump() {
+    local header="$1" out="$2"
+    printf '<version>%s</version>\n<headers>%s</headers>\n<libs>%s</libs>\n' \
+        "$(major "$header")" "$(realpath "$header")" "$(realpath "$LIB")" >"$WORK/desc.xml"
+    abi-compliance-checker -l tactile -dump "$WORK/desc.xml" -dump-path "$out" >"$WORK/acc-dump.log" 2>&1 \
+        || { cat "$WORK/acc-dump.log" >&2; return 1; }
+}
+
 major() {
     sed -n 's/^#define TACTILE_VERSION_MAJOR \([0-9]*\).*/\1/p' "$1"
 }
@@ -66,6 +78,14 @@ check() {
     fi
     diff -u "$BASE/symbols.txt" "$WORK/symbols.txt" >&2 || { echo "check-abi: exported symbols differ from the baseline" >&2; ok=1; }
     diff -u "$BASE/layout.txt" "$WORK/layout.txt" >&2 || { echo "check-abi: layouts differ from the baseline" >&2; ok=1; }
+    xz -dc "$BASE/tactile.abi.dump.xz" >"$WORK/old.dump"
+    acc_dump "$header" "$WORK/new.dump" || return 1
+    if ! abi-compliance-checker -l tactile -old "$WORK/old.dump" -new "$WORK/new.dump" \
+        -report-path "$WORK/report.html" >"$WORK/acc.log" 2>&1; then
+        grep -E "compatibility|problems" "$WORK/acc.log" >&2
+        echo "check-abi: abi-compliance-checker finds the ABI incompatible with the baseline" >&2
+        ok=1
+    fi
     return $ok
 }
 
@@ -75,6 +95,8 @@ write)
     symbols >"$BASE/symbols.txt"
     layout "$HEADER" >"$BASE/layout.txt"
     echo "major $(major "$HEADER")" >"$BASE/version.txt"
+    acc_dump "$HEADER" "$WORK/new.dump"
+    xz -9 -c "$WORK/new.dump" >"$BASE/tactile.abi.dump.xz"
     echo "check-abi: wrote the baseline in $BASE"
     ;;
 check)
