@@ -10,7 +10,7 @@ CARGO ?= cargo
 VENV_PY := .venv/bin/python
 export ORT_DYLIB_PATH ?= $(CURDIR)/.deps/onnxruntime/lib/libonnxruntime.so
 
-.PHONY: setup demo test lint bench compare clean lib header check-abi test-c test-cpp install
+.PHONY: setup demo test lint bench compare clean lib header check-abi test-c test-cpp test-python install
 
 PREFIX ?= /usr/local
 PROFILE ?= release
@@ -33,7 +33,7 @@ lint: setup
 test: lint
 	$(CARGO) test --workspace --quiet
 	$(VENV_PY) bench/python_pipeline.py --check
-	$(MAKE) --no-print-directory test-cpp check-abi
+	$(MAKE) --no-print-directory test-cpp test-python check-abi
 
 # libtactile.so with only tactile_* exported (see scripts/link-libtactile.sh).
 lib: setup
@@ -57,6 +57,10 @@ test-c: lib
 	$(CC) -std=c99 $(CWARN) -Iinclude examples/c/pipeline_step.c -o out/pipeline_step \
 		-Lout/lib -ltactile -Wl,-rpath,$(CURDIR)/out/lib
 	out/pipeline_step out/c-fixtures
+
+# The Python package over ctypes, against the freshly linked library.
+test-python: test-c
+	TACTILE_LIBRARY=$(CURDIR)/out/lib/libtactile.so $(VENV_PY) -m pytest -q bindings/python/tests
 
 # Install the library, headers, CMake package and tactile.pc under PREFIX.
 install:

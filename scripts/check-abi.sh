@@ -53,7 +53,8 @@ acc_dump() {
     local header="$1" out="$2"
     printf '<version>%s</version>\n<headers>%s</headers>\n<libs>%s</libs>\n' \
         "$(major "$header")" "$(realpath "$header")" "$(realpath "$LIB")" >"$WORK/desc.xml"
-    abi-compliance-checker -l tactile -dump "$WORK/desc.xml" -dump-path "$out" >"$WORK/acc-dump.log" 2>&1 \
+    # It writes logs/ into the working directory: run it in the scratch one.
+    (cd "$WORK" && abi-compliance-checker -l tactile -dump "$WORK/desc.xml" -dump-path "$out") >"$WORK/acc-dump.log" 2>&1 \
         || { cat "$WORK/acc-dump.log" >&2; return 1; }
 }
 
@@ -80,8 +81,8 @@ check() {
     diff -u "$BASE/layout.txt" "$WORK/layout.txt" >&2 || { echo "check-abi: layouts differ from the baseline" >&2; ok=1; }
     xz -dc "$BASE/tactile.abi.dump.xz" >"$WORK/old.dump"
     acc_dump "$header" "$WORK/new.dump" || return 1
-    if ! abi-compliance-checker -l tactile -old "$WORK/old.dump" -new "$WORK/new.dump" \
-        -report-path "$WORK/report.html" >"$WORK/acc.log" 2>&1; then
+    if ! (cd "$WORK" && abi-compliance-checker -l tactile -old "$WORK/old.dump" -new "$WORK/new.dump" \
+        -report-path "$WORK/report.html") >"$WORK/acc.log" 2>&1; then
         grep -E "compatibility|problems" "$WORK/acc.log" >&2
         echo "check-abi: abi-compliance-checker finds the ABI incompatible with the baseline" >&2
         ok=1

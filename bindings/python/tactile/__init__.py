@@ -1,0 +1,71 @@
+"""libtactile for Python: GelSlim images to shear fields, Helmholtz-Hodge
+tensors and policy velocities, and the compliance controller that turns
+them into robot commands, over the library's C ABI (ctypes).
+
+The shared library is found at first use: a copy bundled in tactile/lib/,
+then $TACTILE_LIBRARY, then the system's loader.
+"""
+
+from . import _native
+from .control import Command, Controller, robot_profile, sim_run
+from .errors import (
+    DecodeError,
+    FileError,
+    InternalError,
+    InvalidArgumentError,
+    InvalidHandleError,
+    ModelError,
+    NonFiniteError,
+    NotTaredError,
+    NullPointerError,
+    OnnxRuntimeError,
+    PanicError,
+    SensorError,
+    ShapeError,
+    TactileError,
+    UnsynchronisedError,
+)
+from ._native import LibraryNotFoundError
+from .perception import Camera, FrameInfo, Pipeline, Synthetic
+from .policy import Policy
+
+
+def version():
+    """The loaded library's version, "MAJOR.MINOR.PATCH"."""
+    return _native.lib().tactile_version().decode()
+
+
+def version_number():
+    """The loaded library's version as MAJOR * 10000 + MINOR * 100 + PATCH."""
+    return _native.lib().tactile_version_number()
+
+
+__all__ = [
+    "Camera",
+    "Command",
+    "Controller",
+    "DecodeError",
+    "FileError",
+    "FrameInfo",
+    "InternalError",
+    "InvalidArgumentError",
+    "InvalidHandleError",
+    "LibraryNotFoundError",
+    "ModelError",
+    "NonFiniteError",
+    "NotTaredError",
+    "NullPointerError",
+    "OnnxRuntimeError",
+    "PanicError",
+    "Pipeline",
+    "Policy",
+    "SensorError",
+    "ShapeError",
+    "Synthetic",
+    "TactileError",
+    "UnsynchronisedError",
+    "robot_profile",
+    "sim_run",
+    "version",
+    "version_number",
+]

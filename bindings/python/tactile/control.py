@@ -1,0 +1,199 @@
+"""The controller in step form (the host owns the loop and the robot: it
+feeds frame pairs and robot states and sends the shaped commands), and the
+closed loop run in simulation."""
+
+import ctypes
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import _native
+from ._common import Owned, choice, image_pointer, vector
+from .errors import check
+
+_ROBOT_VECTORS = {"workspace_min": 3, "workspace_max": 3, "tool_to_base": 9}
+_COMMAND_KIND_IDS = {name: kind for kind, name in _native.COMMAND_KINDS.items() if name in ("velocity", "delta_pose")}
+
+
+@dataclass(frozen=True)
+class Command:
+    """What to send the robot this tick (base frame).
+
+    kind: "none" (send nothing), "velocity" or "delta_pose" (send `value`,
+    m/s or m), "stop" (stop the robot now and hold). hold: why the velocity
+    is held at zero: "none" (following the policy), "stale" (no fresh
+    answer), "fault" (the policy or perception failed) or "stopped".
+    """
+
+    kind: str
+    value: np.ndarray
+    velocity: np.ndarray
+    position: np.ndarray
+    hold: str
+
+
+def robot_profile(name):
+    """The robot fields of a simulator profile ("panda", "gantry3d",
+    "lbr_med", "duaro1", "lbr_med_viscous"), as a dict to adapt and pass
+    to Controller(robot=...)."""
+    robot = _native.Robot()
+    check(_native.lib().tactile_robot_from_profile(name.encode(), ctypes.byref(robot)))
+    fields = {field: getattr(robot, field) for field, _ in _native.Robot._fields_}
+    fields["command_kind"] = _native.COMMAND_KINDS[robot.command_kind]
+    for field in _ROBOT_VECTORS:
+        fields[field] = tuple(fields[field])
+    return fields
+
+
+def _set_fields(struct, fields, what):
+    """Overrides fields of a ctypes struct from a dict, refusing names it does not have."""
+    known = [name for name, _ in struct._fields_]
+    for name, value in fields.items():
+        if name not in known:
+            raise ValueError(f"unknown {what} field {name!r}; known: {', '.join(known)}")
+        if name == "command_kind":
+            value = choice("command_kind", value, _COMMAND_KIND_IDS)
+        elif name in _ROBOT_VECTORS:
+            value = vector(value, _ROBOT_VECTORS[name], name)
+        setattr(struct, name, value)
+
+
+class Controller(Owned):
+    """A step-form controller around a Policy, which it takes over: the
+    Policy object is closed from then on, even if the library refuses to
+    build the controller (arguments refused in Python leave it usable).
+
+    `robot`: a profile name or a dict of robot fields (see robot_profile;
+    missing fields keep a Panda-like default). `shaping`: overrides of the
+    velocity shaping (deadband_mps, max_speed, max_accel, max_jerk,
+    stale_after_s, wall_margin_m). `mode`/`representation` default to the
+    policy's. feed()/tare() (perception) and step()/stop()/resume()
+    (commands) may run on two threads at once.
+    """
+
+    _free_function = "tactile_controller_free"
+
+    def __init__(self, policy, robot="panda", mode=None, representation=None, shaping=None, parallel=True):
+        self._perception_lock = threading.Lock()  # tare/feed; step/stop/resume hold Owned._lock
+        lib = _native.lib()
+        options = _native.ControllerOptions()
+        check(lib.tactile_controller_options_default(ctypes.byref(options)))
+        options.pipeline = policy.pipeline
+        if mode is not None:
+            options.pipeline.mode = choice("mode", mode, _native.MODES)
+        if representation is not None:
+            options.pipeline.representation = choice("representation", representation, _native.REPRESENTATIONS)
+        options.pipeline.parallel = int(bool(parallel))
+        if isinstance(robot, str):
+            check(lib.tactile_robot_from_profile(robot.encode(), ctypes.byref(options.robot)))
+        else:
+            _set_fields(options.robot, robot, "robot")
+        _set_fields(options.shaping, shaping or {}, "shaping")
+        # Everything that can be refused here was: only now does the policy move.
+        handle = _native.controller_p()
+        check(lib.tactile_controller_new(ctypes.byref(options), policy._hand_over(), ctypes.byref(handle)))
+        super().__init__(handle)
+        self.image_shape = (options.pipeline.image_rows, options.pipeline.image_cols, 3)
+        self.rate_hz = options.robot.rate_hz
+        self.last_perception_error = None
+        self._perception = _native.Perception()
+        self._state = _native.RobotState()
+        self._command = _native.Command()
+
+    def tare(self, left, right):
+        """Takes a synchronised pair as the undeformed base (call again to re-tare)."""
+        left, left_p = image_pointer(left, *self.image_shape[:2], "left")
+        right, right_p = image_pointer(right, *self.image_shape[:2], "right")
+        with self._perception_lock:
+            check(_native.lib().tactile_controller_tare(self._live(), left_p, right_p, left.nbytes))
+
+    def feed(self, left, right, capture_ns):
+        """Perception and the policy on a pair captured at `capture_ns`
+        (the clock step() is given): (valid, tool-frame velocity in m/s).
+        An invalid answer is not raised: the command side ramps to zero,
+        and `last_perception_error` names what failed."""
+        left, left_p = image_pointer(left, *self.image_shape[:2], "left")
+        right, right_p = image_pointer(right, *self.image_shape[:2], "right")
+        with self._perception_lock:
+            answer = self._perception
+            check(_native.lib().tactile_controller_feed(self._live(), left_p, right_p, left.nbytes, capture_ns,
+                                                        ctypes.byref(answer)))
+            valid = bool(answer.valid)
+            self.last_perception_error = (
+                None if valid else _native.lib().tactile_status_name(answer.status).decode()
+            )
+            return valid, np.array(answer.velocity[:])
+
+    def step(self, position, velocity, now_ns):
+        """One command tick at `now_ns` with the robot's measured position
+        (m) and velocity (m/s), base frame: the Command to send. Call at
+        `rate_hz`."""
+        with self._lock:
+            state, command = self._state, self._command
+            state.position = vector(position, 3, "position")
+            state.velocity = vector(velocity, 3, "velocity")
+            state.time_ns = now_ns
+            check(_native.lib().tactile_controller_step(self._live(), ctypes.byref(state), now_ns,
+                                                        ctypes.byref(command)))
+            return Command(
+                kind=_native.COMMAND_KINDS[command.kind],
+                value=np.array(command.value[:]),
+                velocity=np.array(command.velocity[:]),
+                position=np.array(command.position[:]),
+                hold=_native.HOLDS[command.hold],
+            )
+
+    def stop(self):
+        """The next step() commands a stop, and later ones hold until resume()."""
+        with self._lock:
+            check(_native.lib().tactile_controller_stop(self._live()))
+
+    def resume(self):
+        """Clears a stop; the next step() starts from the robot's reported position."""
+        with self._lock:
+            check(_native.lib().tactile_controller_resume(self._live()))
+
+    def close(self):
+        """Frees the controller and the policy it owns; calling it again does nothing."""
+        with self._perception_lock:
+            super().close()
+
+
+def sim_run(profile="panda", seconds=2.0, push=(3.0, 0.0, 0.0), goal=None, seed=1, stale_sensor_at_s=None,
+            mode="compat", policy=None):
+    """A closed-loop run in simulation: synthetic sensors on a simulated
+    robot, the real perception, `policy` (borrowed; None: the reference
+    policy v = F / B) and the controller. The operator pushes with `push`
+    (tool frame, N) or, given `goal` (base frame, m), guides there.
+    `stale_sensor_at_s` stops the sensors then. Returns the report as a
+    dict; `stopped_within_ms` is None when no fault stopped the robot."""
+    lib = _native.lib()
+    options = _native.SimOptions()
+    check(lib.tactile_sim_options_default(ctypes.byref(options)))
+    profile_name = profile.encode()  # kept alive for the call
+    options.profile = profile_name
+    options.seconds = seconds
+    options.push = vector(push, 3, "push")
+    if goal is not None:
+        options.use_goal = 1
+        options.goal = vector(goal, 3, "goal")
+    options.seed = seed
+    options.stale_sensor_at_s = -1.0 if stale_sensor_at_s is None else stale_sensor_at_s
+    options.mode = choice("mode", mode, _native.MODES)
+    report = _native.SimReport()
+    if policy is None:
+        check(lib.tactile_sim_run(ctypes.byref(options), None, ctypes.byref(report)))
+    else:
+        with policy._lock:
+            check(lib.tactile_sim_run(ctypes.byref(options), policy._live(), ctypes.byref(report)))
+    return {
+        "ticks": report.ticks,
+        "frames": report.frames,
+        "missed_deadlines": report.missed_deadlines,
+        "start_position": tuple(report.start_position),
+        "final_position": tuple(report.final_position),
+        "max_speed": report.max_speed,
+        "tick_p99_us": report.tick_p99_us,
+        "stopped_within_ms": None if report.stopped_within_ms < 0 else report.stopped_within_ms,
+    }

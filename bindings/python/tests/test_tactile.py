@@ -1,0 +1,531 @@
+"""The Python package over libtactile's C ABI: the same tensors and
+velocities as the Rust API on the reference pairs, numpy buffers shared
+without copies, the library's errors as exceptions, handles that are
+freed once, the controller in step form, and the ABI layout it mirrors.
+
+Run: TACTILE_LIBRARY=out/lib/libtactile.so .venv/bin/python -m pytest -q bindings/python/tests
+"""
+
+import ctypes
+import ctypes.util
+import gc
+import os
+import re
+import subprocess
+import sys
+import threading
+
+import numpy as np
+import pytest
+
+import tactile
+from tactile import _common, _native
+from tactile.errors import BY_STATUS
+
+from conftest import COLS, PAIRS, ROWS
+
+HHD, SF = (8, 13, 18), (4, 13, 18)
+
+
+def tared_pipeline(fixtures, pair, **options):
+    """A pipeline with `pair`'s base images set, and the pair's images."""
+    images = fixtures.pair(pair)
+    pipeline = tactile.Pipeline(**options)
+    pipeline.set_base("left", images["left", "base"])
+    pipeline.set_base("right", images["right", "base"])
+    return pipeline, images
+
+
+# --- the ABI this package mirrors --------------------------------------------------------------
+
+
+def layout(repo):
+    """capi/abi/layout.txt: ({struct: size}, {struct: [(field, offset)]}, {constant: value})."""
+    sizes, offsets, constants = {}, {}, {}
+    for line in (repo / "capi" / "abi" / "layout.txt").read_text().splitlines():
+        if m := re.fullmatch(r"(\w+) size (\d+)", line):
+            sizes[m[1]] = int(m[2])
+        elif m := re.fullmatch(r"(\w+)\.(\w+) offset (\d+)", line):
+            offsets.setdefault(m[1], []).append((m[2], int(m[3])))
+        elif m := re.fullmatch(r"(\w+) = (-?\d+)", line):
+            constants[m[1]] = int(m[2])
+    return sizes, offsets, constants
+
+
+def test_struct_sizes_and_offsets_match_the_abi_layout(repo):
+    sizes, offsets, _ = layout(repo)
+    assert set(offsets) == set(_native.STRUCTS)
+    for name, struct in _native.STRUCTS.items():
+        assert ctypes.sizeof(struct) == sizes[name], name
+        mirrored = [(field, getattr(struct, field).offset) for field, _ in struct._fields_]
+        assert mirrored == offsets[name], name  # field for field, in header order
+    assert ctypes.sizeof(_native.c_status) == sizes["tactile_status"]
+
+
+def test_constants_match_the_abi_layout(repo):
+    _, _, constants = layout(repo)
+    for name, value in _native.MODES.items():
+        assert constants[f"TACTILE_MODE_{name.upper()}"] == value
+    for name, value in _native.REPRESENTATIONS.items():
+        assert constants[f"TACTILE_REPRESENTATION_{name.upper()}"] == value
+    for name, value in _native.SIDES.items():
+        assert constants[f"TACTILE_SIDE_{name.upper()}"] == value
+    for value, name in _native.COMMAND_KINDS.items():
+        assert constants[f"TACTILE_COMMAND_{name.upper()}"] == value
+    for value, name in _native.HOLDS.items():
+        assert constants[f"TACTILE_HOLD_{name.upper()}"] == value
+    statuses = {value: name for name, value in constants.items() if name.startswith("TACTILE_ERR_")}
+    assert set(BY_STATUS) == set(statuses)
+    for status, name in statuses.items():
+        assert _native.lib().tactile_status_name(status).decode() == name
+
+
+def test_every_header_function_is_declared_with_its_arity(repo):
+    header = (repo / "include" / "tactile.h").read_text()
+    declared = {name: params for name, params in
+                re.findall(r"^[\w \*]*?\b(tactile_\w+)\(([^)]*)\);", header, re.MULTILINE | re.DOTALL)}
+    assert list(declared) == list(_native.PROTOTYPES)  # all of them, in header order
+    for name, params in declared.items():
+        arity = 0 if params.strip() == "void" else params.count(",") + 1
+        assert len(_native.PROTOTYPES[name][1]) == arity, name
+
+
+def test_version(repo):
+    _, _, constants = layout(repo)
+    major, minor, patch = (constants[f"TACTILE_VERSION_{part}"] for part in ("MAJOR", "MINOR", "PATCH"))
+    assert tactile.version() == f"{major}.{minor}.{patch}"
+    assert tactile.version_number() == major * 10000 + minor * 100 + patch
+    assert major == _native.ABI_MAJOR
+
+
+# --- finding the library -----------------------------------------------------------------------
+
+
+def test_library_search_order_and_error_say_where_it_looked(repo, tmp_path):
+    if ctypes.util.find_library("tactile"):
+        pytest.skip("a libtactile is installed system-wide, so the search cannot fail")
+    places = [where for where, _ in _native.candidates({"TACTILE_LIBRARY": "/x.so"}, tmp_path)]
+    assert places[0].startswith("bundled copy") and places[1] == "$TACTILE_LIBRARY"
+    # A fresh interpreter: in this one the loader already knows libtactile.so.0 by its SONAME.
+    env = {"PATH": os.environ.get("PATH", ""), "PYTHONPATH": str(repo / "bindings" / "python"),
+           "TACTILE_LIBRARY": "/nonexistent/libtactile.so"}
+    run = subprocess.run([sys.executable, "-c", "import tactile; tactile.version()"],
+                         env=env, capture_output=True, text=True, timeout=60)
+    assert run.returncode != 0
+    message = run.stderr.strip().splitlines()[-1]
+    assert message.startswith("tactile._native.LibraryNotFoundError: libtactile not found; looked in: ")
+    assert str(_native.BUNDLED_DIR) in message and "/nonexistent/libtactile.so" in message
+    assert "libtactile.so.0" in message and "Set TACTILE_LIBRARY" in message
+
+
+def test_a_bundled_copy_wins_over_the_environment(tmp_path):
+    real = os.path.realpath(os.environ.get("TACTILE_LIBRARY") or _native.lib()._name)
+    (tmp_path / "libtactile.so.0").symlink_to(real)
+    library = _native.load({"TACTILE_LIBRARY": "/nonexistent/libtactile.so"}, tmp_path)
+    assert library._name == str(tmp_path / "libtactile.so.0")
+    assert library.tactile_version().decode() == tactile.version()
+
+
+# --- the pipeline ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("pair", PAIRS)
+def test_pipeline_gives_the_rust_hhd_tensors_and_shear_fields(fixtures, pair):
+    pipeline, images = tared_pipeline(fixtures, pair)
+    with pipeline:
+        assert pipeline.tensor_shape == HHD
+        hhd = pipeline.process(images["left", "current"], images["right", "current"])
+        field = pipeline.shear_field()
+    assert hhd.dtype == np.float32 and hhd.shape == HHD
+    assert np.array_equal(hhd, fixtures.tensor(f"{pair}_rust_hhd.f32", HHD))
+    assert np.array_equal(field, fixtures.tensor(f"{pair}_rust_sf.f32", SF))
+    assert np.abs(hhd - fixtures.tensor(f"{pair}_expected_hhd.f32", HHD)).max() < 1e-3
+    assert np.abs(field - fixtures.tensor(f"{pair}_expected_sf.f32", SF)).max() < 1e-3
+
+
+@pytest.mark.parametrize("pair", PAIRS)
+def test_pipeline_gives_the_rust_sf_tensors(fixtures, pair):
+    pipeline, images = tared_pipeline(fixtures, pair, representation="sf")
+    with pipeline:
+        assert pipeline.tensor_shape == SF
+        sf = pipeline.process(images["left", "current"], images["right", "current"])
+    assert np.array_equal(sf, fixtures.tensor(f"{pair}_rust_sf.f32", SF))
+    assert np.abs(sf - fixtures.tensor(f"{pair}_expected_sf.f32", SF)).max() < 1e-3
+
+
+def test_fast_and_tac_pipelines(fixtures):
+    compat, images = tared_pipeline(fixtures, "pair00")
+    with compat:
+        reference = compat.process(images["left", "current"], images["right", "current"])
+    pipeline, _ = tared_pipeline(fixtures, "pair00", mode="fast", parallel=False)
+    with pipeline:
+        fast = pipeline.process(images["left", "current"], images["right", "current"])
+    assert np.corrcoef(fast.ravel(), reference.ravel())[0, 1] > 0.99
+    pipeline, _ = tared_pipeline(fixtures, "pair00", representation="tac", tac_rows=40, tac_cols=53)
+    with pipeline:
+        assert pipeline.tensor_shape == (6, 40, 53)
+        tac = pipeline.process(images["left", "current"], images["right", "current"])
+        assert tac.shape == (6, 40, 53) and np.isfinite(tac).all() and tac.any()
+        with pytest.raises(ValueError, match="no shear field"):
+            pipeline.shear_field()
+
+
+def test_process_writes_into_the_given_array_without_copies(fixtures):
+    pipeline, images = tared_pipeline(fixtures, "pair00")
+    with pipeline:
+        out = np.full(HHD, np.nan, np.float32)
+        result = pipeline.process(images["left", "current"], images["right", "current"], out=out)
+        assert result is out
+        assert np.array_equal(out, fixtures.tensor("pair00_rust_hhd.f32", HHD))
+        # Re-tared on another pair, the same buffer takes the new values.
+        other = fixtures.pair("pair02")
+        pipeline.set_base("left", other["left", "base"])
+        pipeline.set_base("right", other["right", "base"])
+        assert pipeline.process(other["left", "current"], other["right", "current"], out=out) is out
+        assert np.array_equal(out, fixtures.tensor("pair02_rust_hhd.f32", HHD))
+        field = np.zeros(SF, np.float32)
+        assert pipeline.shear_field(out=field) is field
+        assert np.array_equal(field, fixtures.tensor("pair02_rust_sf.f32", SF))
+
+
+def test_images_are_passed_as_they_are_when_contiguous_and_copied_once_otherwise(fixtures):
+    image = fixtures.image("pair00", "left", "current")
+    passed, pointer = _common.image_pointer(image, ROWS, COLS, "image")
+    assert passed is image and ctypes.addressof(pointer.contents) == image.ctypes.data
+    fortran = np.asfortranarray(image)
+    passed, _ = _common.image_pointer(fortran, ROWS, COLS, "image")
+    assert passed is not fortran and passed.flags.c_contiguous and np.array_equal(passed, image)
+    # Non-contiguous inputs (a crop of a larger frame, a Fortran-ordered copy) give the same tensor.
+    pipeline, images = tared_pipeline(fixtures, "pair00")
+    with pipeline:
+        padded = np.zeros((ROWS + 10, COLS + 10, 3), np.uint8)
+        padded[5:-5, 5:-5] = images["left", "current"]
+        tensor = pipeline.process(padded[5:-5, 5:-5], np.asfortranarray(images["right", "current"]))
+    assert np.array_equal(tensor, fixtures.tensor("pair00_rust_hhd.f32", HHD))
+
+
+def test_wrong_images_and_buffers_are_value_errors_before_the_library(fixtures):
+    pipeline, images = tared_pipeline(fixtures, "pair00")
+    current = images["right", "current"]
+    with pipeline:
+        for bad, message in [
+            (np.zeros((ROWS, COLS - 1, 3), np.uint8), r"shape \(320, 427, 3\), got \(320, 426, 3\)"),
+            (np.zeros((ROWS, COLS), np.uint8), r"shape \(320, 427, 3\)"),
+            (current.astype(np.float32), "must be uint8 RGB, got dtype float32"),
+        ]:
+            with pytest.raises(ValueError, match=message) as error:
+                pipeline.process(bad, current)
+            assert not isinstance(error.value, tactile.TactileError)
+        with pytest.raises(ValueError, match="out must be float32 of shape"):
+            pipeline.process(current, current, out=np.zeros(10, np.float32))
+        with pytest.raises(ValueError, match="C-contiguous"):
+            pipeline.process(current, current, out=np.zeros((18, 13, 8), np.float32).T)
+        with pytest.raises(ValueError, match="side must be one of 'left', 'right'"):
+            pipeline.set_base("middle", current)
+    with pytest.raises(ValueError, match="mode must be one of 'compat', 'fast'"):
+        tactile.Pipeline(mode="quick")
+
+
+def test_library_failures_carry_status_name_and_message(fixtures):
+    with tactile.Pipeline() as pipeline:
+        image = fixtures.image("pair00", "left", "base")
+        with pytest.raises(tactile.NotTaredError) as error:
+            pipeline.process(image, image)
+    assert isinstance(error.value, tactile.TactileError)
+    assert error.value.status == 9 and error.value.name == "TACTILE_ERR_NOT_TARED"
+    assert str(error.value) == ("tactile_pipeline_process: no base frame for the left sensor: "
+                                "tare before processing")
+    with pytest.raises(tactile.InvalidArgumentError, match=r"tactile_pipeline_new: .*need at least 25x25"):
+        tactile.Pipeline(rows=10)
+
+
+def test_a_closed_pipeline_raises_instead_of_crashing(fixtures):
+    pipeline, images = tared_pipeline(fixtures, "pair00")
+    pipeline.close()
+    pipeline.close()  # idempotent
+    for call in (lambda: pipeline.process(images["left", "current"], images["right", "current"]),
+                 lambda: pipeline.set_base("left", images["left", "base"]),
+                 pipeline.shear_field):
+        with pytest.raises(tactile.InvalidHandleError, match="this Pipeline is closed") as error:
+            call()
+        assert error.value.name == "TACTILE_ERR_INVALID_HANDLE"
+
+
+def test_context_managers_and_the_garbage_collector_free_handles(fixtures):
+    with tactile.Pipeline() as pipeline, tactile.Synthetic() as sensor, \
+            tactile.Policy.load(fixtures.model) as policy:
+        handles = [pipeline._handle, sensor._handle, policy._handle]
+        assert not (pipeline.closed or sensor.closed or policy.closed)
+    assert pipeline.closed and sensor.closed and policy.closed
+    with pytest.raises(tactile.InvalidHandleError):
+        sensor.read()
+    lib = _native.lib()
+    shape = (ctypes.c_uint32 * 3)()
+    # The library's live-handle table confirms they were freed (no new handle reuses them yet).
+    assert lib.tactile_pipeline_tensor_shape(handles[0], shape) == _native.STATUS_INVALID_HANDLE
+    assert lib.tactile_synthetic_set_load(handles[1], 0, 0, 0, 0) == _native.STATUS_INVALID_HANDLE
+    assert lib.tactile_policy_input_shape(handles[2], shape) == _native.STATUS_INVALID_HANDLE
+    dropped = tactile.Pipeline()
+    handle = dropped._handle
+    del dropped
+    gc.collect()
+    assert lib.tactile_pipeline_tensor_shape(handle, shape) == _native.STATUS_INVALID_HANDLE
+
+
+def test_pipelines_on_two_threads_give_the_rust_tensors(fixtures):
+    results, errors = {}, {}
+
+    def work(pair):
+        with tactile.Pipeline() as fresh:
+            try:
+                fresh.process(*[fixtures.image(pair, side, "current") for side in ("left", "right")])
+            except tactile.NotTaredError as e:
+                errors[pair] = str(e)  # this thread's own last error
+        pipeline, images = tared_pipeline(fixtures, pair)
+        with pipeline:
+            results[pair] = [pipeline.process(images["left", "current"], images["right", "current"]).copy()
+                             for _ in range(3)]
+
+    threads = [threading.Thread(target=work, args=(pair,)) for pair in ("pair00", "pair02")]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    for pair in ("pair00", "pair02"):
+        assert len(results[pair]) == 3
+        for tensor in results[pair]:
+            assert np.array_equal(tensor, fixtures.tensor(f"{pair}_rust_hhd.f32", HHD))
+        assert "no base frame for the left sensor" in errors[pair]
+
+
+def test_one_pipeline_shared_by_two_threads_is_serialised(fixtures):
+    pipeline, images = tared_pipeline(fixtures, "pair01")
+    want = fixtures.tensor("pair01_rust_hhd.f32", HHD)
+    matches = []
+
+    def work():
+        for _ in range(3):
+            matches.append(np.array_equal(pipeline.process(images["left", "current"], images["right", "current"]),
+                                          want))
+
+    with pipeline:
+        threads = [threading.Thread(target=work) for _ in range(2)]
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join()
+    assert matches == [True] * 6
+
+
+# --- the policy --------------------------------------------------------------------------------
+
+
+def test_policy_gives_the_rust_velocity(fixtures):
+    with tactile.Policy.load(fixtures.model) as policy:
+        assert policy.input_shape == HHD
+        assert policy.metadata("tactile.preprocessing") == "compat"
+        assert policy.metadata("tactile.representation") == "hhd"
+        velocity = policy.infer(fixtures.tensor("pair00_rust_hhd.f32", HHD))
+        assert velocity.dtype == np.float32 and velocity.shape == (3,)
+        assert np.abs(velocity - fixtures.tensor("rust_velocity.f32", (3,))).max() < 1e-6
+        with pytest.raises(tactile.InvalidArgumentError, match="tactile.colour") as error:
+            policy.metadata("tactile.colour")
+        assert error.value.name == "TACTILE_ERR_INVALID_ARGUMENT"
+        with pytest.raises(ValueError, match=r"shape \(8, 13, 18\)"):
+            policy.infer(np.zeros(SF, np.float32))
+        with pytest.raises(ValueError, match="float32"):
+            policy.infer(np.zeros(HHD))
+
+
+def test_a_model_that_breaks_the_contract_for_a_fast_pipeline_is_a_model_error(fixtures):
+    with pytest.raises(tactile.ModelError, match="tactile.preprocessing") as error:
+        tactile.Policy.load(fixtures.model, mode="fast")
+    assert error.value.status == 10 and error.value.name == "TACTILE_ERR_MODEL"
+    assert 'trained on "compat" preprocessing but the pipeline runs "fast"' in str(error.value)
+    with pytest.raises(tactile.FileError, match="/nonexistent.onnx"):
+        tactile.Policy.load("/nonexistent.onnx")
+
+
+# --- the controller in step form ---------------------------------------------------------------
+
+
+def test_controller_moves_then_holds_stale_and_commands_a_stop(fixtures):
+    images = fixtures.pair("pair01")
+    policy = tactile.Policy.load(fixtures.model)
+    now = 1_000_000_000
+    with tactile.Controller(policy, robot="lbr_med") as controller:
+        assert controller.rate_hz == 100.0
+        controller.tare(images["left", "base"], images["right", "base"])
+        valid, velocity = controller.feed(images["left", "current"], images["right", "current"], now)
+        assert valid and controller.last_perception_error is None
+        assert velocity.shape == (3,) and np.abs(velocity).sum() > 0
+        position = np.array([0.55, 0.0, 0.40])
+        commands = [controller.step(position, np.zeros(3), now + i * 10_000_000) for i in range(4)]
+        assert all(c.kind == "delta_pose" and c.hold == "none" for c in commands)
+        assert np.abs(commands[-1].velocity).sum() > 0
+        assert np.allclose(commands[0].value, commands[0].velocity / controller.rate_hz)
+        # No new frames: the answer goes stale, the velocity ramps to zero, the robot is stopped.
+        later = [controller.step(position, np.zeros(3), now + i * 10_000_000) for i in range(4, 40)]
+        assert any(c.kind == "stop" for c in later)
+        assert later[-1].hold == "stale" and not later[-1].velocity.any()
+        assert all(np.isfinite(c.value).all() and np.isfinite(c.velocity).all() for c in later)
+        # An explicit stop holds until resumed.
+        controller.stop()
+        assert controller.step(position, np.zeros(3), now).hold == "stopped"
+        controller.resume()
+        with pytest.raises(tactile.NonFiniteError, match="tactile_controller_step"):
+            controller.step([0.55, np.nan, 0.40], np.zeros(3), now)
+        with pytest.raises(ValueError, match="position must have 3 values"):
+            controller.step([0.55, 0.0], np.zeros(3), now)
+        with pytest.raises(ValueError, match=r"shape \(320, 427, 3\)"):
+            controller.feed(images["left", "current"][:10], images["right", "current"], now)
+    with pytest.raises(tactile.InvalidHandleError, match="this Controller is closed"):
+        controller.step(position, np.zeros(3), now)
+
+
+def test_a_failed_perception_is_an_invalid_answer_and_a_fault_stop(fixtures):
+    image = fixtures.image("pair00", "left", "base")
+    with tactile.Controller(tactile.Policy.load(fixtures.model)) as controller:
+        valid, velocity = controller.feed(image, image, 1_000_000_000)  # before any tare
+        assert not valid and not velocity.any()
+        assert controller.last_perception_error == "TACTILE_ERR_NOT_TARED"
+        command = controller.step([0.45, 0.0, 0.35], np.zeros(3), 1_000_000_000)
+    assert command.kind == "stop" and command.hold == "fault"
+    assert np.array_equal(command.position, [0.45, 0.0, 0.35])
+
+
+def test_feeding_on_one_thread_while_stepping_on_another(fixtures):
+    images = fixtures.pair("pair01")
+    now = 1_000_000_000
+    answers = []
+    with tactile.Controller(tactile.Policy.load(fixtures.model), robot="lbr_med") as controller:
+        controller.tare(images["left", "base"], images["right", "base"])
+        feeder = threading.Thread(target=lambda: answers.extend(
+            controller.feed(images["left", "current"], images["right", "current"], now) for _ in range(4)))
+        feeder.start()
+        commands = [controller.step([0.55, 0.0, 0.40], np.zeros(3), now) for _ in range(20)]
+        feeder.join()
+    assert [valid for valid, _ in answers] == [True] * 4
+    assert all(c.kind in ("none", "delta_pose", "stop") for c in commands)
+
+
+def test_the_controller_takes_over_the_policy(fixtures):
+    policy = tactile.Policy.load(fixtures.model)
+    controller = tactile.Controller(policy)
+    assert policy.closed
+    with pytest.raises(tactile.InvalidHandleError, match="handed to a Controller"):
+        policy.infer(fixtures.tensor("pair00_rust_hhd.f32", HHD))
+    policy.close()  # nothing to free: the controller owns the handle
+    with pytest.raises(tactile.InvalidHandleError, match="handed to a Controller"):
+        tactile.Controller(policy)
+    controller.close()
+    controller.close()
+
+
+def test_a_controller_that_fails_to_build_still_consumes_the_policy(fixtures):
+    policy = tactile.Policy.load(fixtures.model)
+    with pytest.raises(tactile.InvalidArgumentError, match="tactile_controller_new"):
+        tactile.Controller(policy, shaping={"max_speed": -1.0})
+    assert policy.closed
+    # Refused in Python before the call: the policy stays usable.
+    policy = tactile.Policy.load(fixtures.model)
+    with pytest.raises(ValueError, match="unknown shaping field 'top_speed'"):
+        tactile.Controller(policy, shaping={"top_speed": 0.1})
+    with pytest.raises(tactile.InvalidArgumentError, match="ur5"):
+        tactile.Controller(policy, robot="ur5")
+    assert not policy.closed
+    policy.close()
+
+
+def test_a_controller_for_a_robot_described_by_a_dict(fixtures):
+    robot = tactile.robot_profile("panda")
+    assert robot["rate_hz"] == 100.0 and len(robot["tool_to_base"]) == 9
+    robot.update(command_kind="velocity", rate_hz=500.0)
+    images = fixtures.pair("pair00")
+    with tactile.Controller(tactile.Policy.load(fixtures.model), robot=robot, shaping={"max_speed": 0.05}) as c:
+        assert c.rate_hz == 500.0
+        c.tare(images["left", "base"], images["right", "base"])
+        c.feed(images["left", "current"], images["right", "current"], 1_000_000_000)
+        centre = np.add(robot["workspace_min"], robot["workspace_max"]) / 2
+        commands = [c.step(centre, np.zeros(3), 1_000_000_000 + i * 2_000_000) for i in range(10)]
+    assert all(command.kind == "velocity" for command in commands)
+    assert np.array_equal(commands[-1].value, commands[-1].velocity)
+    assert 0 < np.linalg.norm(commands[-1].velocity) <= 0.05 + 1e-9
+    with pytest.raises(ValueError, match="command_kind must be one of 'velocity', 'delta_pose'"):
+        tactile.Controller(tactile.Policy.load(fixtures.model), robot={"command_kind": "torque"})
+
+
+# --- sensors and the simulated closed loop -----------------------------------------------------
+
+
+def test_synthetic_sensor_frames_follow_the_load():
+    with tactile.Synthetic("left", seed=7) as sensor, tactile.Synthetic("left", seed=7) as twin:
+        rest, info = sensor.read()
+        assert rest.shape == (ROWS, COLS, 3) and rest.dtype == np.uint8 and info.seq == 0
+        assert np.array_equal(twin.read()[0], rest)  # deterministic by seed
+        sensor.set_load(shear_u=2.0, normal=5.0)
+        out = np.zeros((ROWS, COLS, 3), np.uint8)
+        loaded, info = sensor.read(out=out)
+        assert loaded is out and info.seq == 1 and info.receive_ns > info.capture_ns
+        assert not np.array_equal(loaded, rest)
+        with pytest.raises(tactile.NonFiniteError, match="NaN"):
+            sensor.set_load(float("nan"))
+        with pytest.raises(ValueError, match="uint8"):
+            sensor.read(out=np.zeros((ROWS, COLS, 3), np.float32))
+
+
+def test_camera_reads_a_video_file(tmp_path):
+    cv2 = pytest.importorskip("cv2")
+    video = tmp_path / "gel.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 30, (COLS, ROWS))
+    for level in (0, 60, 120):
+        writer.write(np.full((ROWS, COLS, 3), level, np.uint8))
+    writer.release()
+    with tactile.Camera(video, side="right", rows=160, cols=200) as camera:
+        frames = [camera.read() for _ in range(3)]
+    assert [info.seq for _, info in frames] == [0, 1, 2]
+    assert [round(float(image.mean()) / 60) for image, _ in frames] == [0, 1, 2]
+    assert frames[0][0].shape == (160, 200, 3)
+    with pytest.raises(tactile.SensorError, match="no such device or file"):
+        tactile.Camera(tmp_path / "missing.avi")
+
+
+def test_sim_run_on_a_gantry_moves_along_y():
+    report = tactile.sim_run("gantry3d", seconds=0.5, mode="fast")
+    assert report["ticks"] == 10 and report["frames"] > 0
+    assert report["final_position"][1] > report["start_position"][1]
+    assert report["stopped_within_ms"] is None
+
+
+def test_sim_run_guided_to_a_goal_gets_closer():
+    goal = np.array([0.15, 0.05, 0.1])
+    report = tactile.sim_run("gantry3d", seconds=1.0, goal=goal, mode="fast")
+    before = np.linalg.norm(np.subtract(report["start_position"], goal))
+    after = np.linalg.norm(np.subtract(report["final_position"], goal))
+    assert after < before / 2
+
+
+def test_sim_run_stops_on_a_stale_sensor(fixtures):
+    report = tactile.sim_run("panda", seconds=1.0, stale_sensor_at_s=0.5, mode="fast")
+    assert report["ticks"] == 100
+    assert report["stopped_within_ms"] is not None and 0 < report["stopped_within_ms"] < 100
+    with tactile.Policy.load(fixtures.model) as policy:
+        assert tactile.sim_run("gantry3d", seconds=0.5, policy=policy)["ticks"] == 10
+    with pytest.raises(tactile.InvalidArgumentError, match="ur5"):
+        tactile.sim_run("ur5", seconds=0.5)
+
+
+# --- the example -------------------------------------------------------------------------------
+
+
+def test_the_example_runs(repo, fixtures):
+    path = [str(repo / "bindings" / "python"), *filter(None, [os.environ.get("PYTHONPATH")])]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(path))
+    run = subprocess.run([sys.executable, str(repo / "examples" / "python" / "pipeline_and_controller.py"),
+                          "--model", str(fixtures.model)],
+                         env=env, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert "HHD tensor (8, 13, 18)" in run.stdout
+    assert "perception valid=True" in run.stdout
+    assert re.search(r"tick +\d+: delta_pose .* hold=none", run.stdout)
+    assert "hold=stale" in run.stdout and "commanded a stop" in run.stdout
