@@ -33,6 +33,7 @@ lint: setup
 test: lint
 	$(CARGO) test --workspace --quiet
 	$(VENV_PY) bench/python_pipeline.py --check
+	TACTILE_BIN=target/debug/tactile $(VENV_PY) -m pytest -q tests/python
 	$(MAKE) --no-print-directory test-cpp test-python check-abi
 
 # libtactile.so with only tactile_* exported (see scripts/link-libtactile.sh).

@@ -4,6 +4,7 @@
 mod bench;
 mod demo;
 mod hhd;
+mod metrics;
 mod output;
 mod policy;
 mod run;
@@ -30,6 +31,7 @@ enum Command {
     Demo(demo::Args),
     Policy(policy::Args),
     Run(run::Args),
+    Metrics(metrics::Args),
 }
 
 fn main() -> ExitCode {
@@ -41,6 +43,7 @@ fn main() -> ExitCode {
         Command::Demo(args) => demo::run(&args),
         Command::Policy(args) => policy::run(&args),
         Command::Run(args) => run::run(&args),
+        Command::Metrics(args) => metrics::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

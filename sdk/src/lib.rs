@@ -17,6 +17,7 @@
 //! - [`controller`]: the `TactileCompliance` controller: shaping, watchdog,
 //!   frames of reference, fixed-rate running.
 //! - [`sim`]: the closed-loop world (object, operator, synthetic sensors).
+//! - [`eval`]: the paper's six metrics of a goal-reaching trial.
 //! - [`image_io`]: PNG in and out, sample pairs on disk.
 //! - [`bench`]: stage latencies, as `tactile bench` reports them.
 //!
@@ -28,6 +29,7 @@ pub mod clock;
 pub mod controller;
 pub mod embodiment;
 pub mod error;
+pub mod eval;
 pub mod frame;
 pub mod image_io;
 pub mod perception;

@@ -74,7 +74,7 @@ pub struct Capabilities {
 }
 
 /// An axis-aligned box in the base frame, metres.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct WorkspaceBox {
     /// Lower corner.
     pub min: [f64; 3],
