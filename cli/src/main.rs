@@ -7,6 +7,7 @@ mod hhd;
 mod metrics;
 mod output;
 mod policy;
+mod record;
 mod run;
 mod shear;
 
@@ -32,6 +33,8 @@ enum Command {
     Policy(policy::Args),
     Run(run::Args),
     Metrics(metrics::Args),
+    Record(record::RecordArgs),
+    Replay(record::ReplayArgs),
 }
 
 fn main() -> ExitCode {
@@ -44,6 +47,8 @@ fn main() -> ExitCode {
         Command::Policy(args) => policy::run(&args),
         Command::Run(args) => run::run(&args),
         Command::Metrics(args) => metrics::run(&args),
+        Command::Record(args) => record::record(&args),
+        Command::Replay(args) => record::replay(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

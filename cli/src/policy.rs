@@ -93,6 +93,10 @@ enum Kind {
     Linear,
     /// The paper's scalar-field encoder (32 per channel) and a 256-256-3 MLP.
     SfeMlp,
+    /// Not random: the viscous response v = F / B (B = 30 N s/m) read
+    /// linearly off the synthetic sensor model (a 20 N grip), the policy
+    /// `tactile run` uses by default. SF or HHD only.
+    Reference,
 }
 
 /// Write a contract-conforming model with random weights, to try the tools.
@@ -317,6 +321,10 @@ fn example(args: &ExampleArgs) -> Result<()> {
             "sfe-mlp: per-channel scalar-field encoder (32, ReLU), MLP 256-256-3 (ReLU)",
             "sfe-mlp",
         ),
+        Kind::Reference => (
+            "linear least squares on the synthetic sensor model",
+            "reference",
+        ),
     };
     let card = json!({
         "architecture": architecture,
@@ -331,6 +339,13 @@ fn example(args: &ExampleArgs) -> Result<()> {
             mlp_model(shape, &metadata, &[weights])
         }
         Kind::SfeMlp => sfe_mlp_model(shape, &metadata, &SfeMlpWeights::random(shape, args.seed)),
+        Kind::Reference => {
+            let grasp = tactile::sensor::synthetic::Grasp {
+                grip_force_n: 20.0,
+                ..Default::default()
+            };
+            tactile::sim::reference_policy_model(&config, &grasp, 30.0)?
+        }
     };
     std::fs::write(&args.out, &bytes)
         .with_context(|| format!("cannot write {}", args.out.display()))?;

@@ -61,7 +61,7 @@ pub struct Args {
     samples: bool,
 }
 
-fn vector(text: &str, what: &str) -> Result<Vector3<f64>> {
+pub(crate) fn vector(text: &str, what: &str) -> Result<Vector3<f64>> {
     let parts: Vec<f64> = text
         .split(',')
         .map(|p| p.trim().parse::<f64>())

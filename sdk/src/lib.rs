@@ -18,6 +18,7 @@
 //!   frames of reference, fixed-rate running.
 //! - [`sim`]: the closed-loop world (object, operator, synthetic sensors).
 //! - [`eval`]: the paper's six metrics of a goal-reaching trial.
+//! - [`record`]: MCAP recordings (ROS 2 messages) and their replay as sensors.
 //! - [`image_io`]: PNG in and out, sample pairs on disk.
 //! - [`bench`]: stage latencies, as `tactile bench` reports them.
 //!
@@ -34,6 +35,7 @@ pub mod frame;
 pub mod image_io;
 pub mod perception;
 pub mod policy;
+pub mod record;
 pub mod sensor;
 pub mod sim;
 

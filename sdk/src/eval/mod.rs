@@ -1,8 +1,11 @@
-//! Evaluation of goal-reaching trials: the six metrics of the paper
-//! (section 4.B.3, DESIGN.md §4).
+//! Evaluation: the six metrics of a goal-reaching trial (paper section
+//! 4.B.3, DESIGN.md §4), and open-loop replay of a recording through a
+//! policy.
 
 mod metrics;
+mod open_loop;
 
 pub use metrics::{
     LINE_SAMPLES_PER_PATH_SAMPLE, Metrics, SUCCESS_FRACTION, Trajectory, discrete_frechet,
 };
+pub use open_loop::{OpenLoopReport, open_loop};

@@ -8,10 +8,12 @@
 //! split between the fingers by the grasp and rendered through each
 //! sensor's mounting, so the policy sees what a real GelSlim would.
 
+mod demo;
 mod operator;
 mod reference_policy;
 mod world;
 
+pub use demo::{DemoReport, record_demonstration};
 pub use operator::{GoalSeeking, Operator};
 pub use reference_policy::reference_policy_model;
 pub use world::{

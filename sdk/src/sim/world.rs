@@ -275,6 +275,24 @@ impl World {
         Ok(())
     }
 
+    /// The force that reaches the fingers now (the human's less what the
+    /// object's inertia takes), tool frame, N.
+    pub fn finger_force_tool(&mut self) -> Result<Vector3<f64>> {
+        let state = self.robot.state()?;
+        let at_fingers = self.human_force - self.acceleration * self.config.object_mass_kg;
+        Ok(state.tool_to_base.inverse() * at_fingers)
+    }
+
+    /// The human's force on the object now, base frame, N.
+    pub fn human_force(&self) -> Vector3<f64> {
+        self.human_force
+    }
+
+    /// Whether the operator has let go.
+    pub fn operator_released(&self) -> bool {
+        self.operator.released()
+    }
+
     /// Advances physics by one step.
     pub fn step(&mut self) -> Result<()> {
         let dt = self.config.physics_dt_s;

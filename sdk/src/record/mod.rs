@@ -1,0 +1,41 @@
+//! Recordings of GelSlim streams: MCAP files with ROS 2 message types (CDR),
+//! as DESIGN.md §3 fixes them, so `ros2 bag`, Foxglove and the Python
+//! `mcap` readers open them; and replay of such files as sensors.
+//!
+//! Topics: `/gelslim/{left,right}/image` and `/gelslim/{left,right}/base_image`
+//! (`sensor_msgs/msg/Image`, rgb8), `/robot/ee_twist` (`TwistStamped`, tool
+//! frame), `/robot/ee_pose` (`PoseStamped`, base frame), `/robot/ee_wrench`
+//! (`WrenchStamped`, tool frame). Other topics are ignored when reading.
+
+mod cdr;
+pub mod messages;
+mod reader;
+mod writer;
+
+pub use reader::{Pacing, RecordedFrame, Recording, ReplaySensor, Stamped};
+pub use writer::{Recorder, RecorderOptions};
+
+use crate::frame::SensorId;
+
+/// The image topic of a side.
+pub fn image_topic(side: SensorId) -> &'static str {
+    match side {
+        SensorId::Left => "/gelslim/left/image",
+        SensorId::Right => "/gelslim/right/image",
+    }
+}
+
+/// The base-image topic of a side (one message per tare).
+pub fn base_topic(side: SensorId) -> &'static str {
+    match side {
+        SensorId::Left => "/gelslim/left/base_image",
+        SensorId::Right => "/gelslim/right/base_image",
+    }
+}
+
+/// End-effector twist, tool frame, m/s.
+pub const TWIST_TOPIC: &str = "/robot/ee_twist";
+/// End-effector pose, base frame, m.
+pub const POSE_TOPIC: &str = "/robot/ee_pose";
+/// Wrench at the end effector, tool frame, N.
+pub const WRENCH_TOPIC: &str = "/robot/ee_wrench";

@@ -1,0 +1,369 @@
+//! Reading recordings, and replaying them as sensors.
+//!
+//! A recording is read whole into memory (frames decoded to RGB once), so
+//! replay costs a copy per frame. The reader is lenient where the file is
+//! damaged and strict where it is wrong: a file cut short (a recorder that
+//! was killed, a partial copy) yields the messages of its complete chunks
+//! and says so in [`Recording::truncated`]; a file that is not MCAP, or
+//! whose images are not what they claim, is an error.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use super::messages::{self, IMAGE, POSE_STAMPED, TWIST_STAMPED, WRENCH_STAMPED};
+use super::{POSE_TOPIC, TWIST_TOPIC, WRENCH_TOPIC, base_topic, image_topic};
+use crate::clock::monotonic_ns;
+use crate::error::{Error, Result};
+use crate::frame::{Frame, RgbImage, SensorId};
+use crate::sensor::TactileSensor;
+
+/// A recorded frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordedFrame {
+    /// Capture time (the message's header stamp), ns.
+    pub capture_ns: u64,
+    /// Receive time (the message's log time), ns.
+    pub receive_ns: u64,
+    /// The image, RGB.
+    pub image: RgbImage,
+}
+
+/// A value with its time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stamped<T> {
+    /// Stamp, ns.
+    pub t_ns: u64,
+    /// The value.
+    pub value: T,
+}
+
+/// Everything a recording holds that libtactile reads.
+#[derive(Debug, Clone, Default)]
+pub struct Recording {
+    /// Frames per side (left, right), in capture order.
+    pub frames: [Vec<RecordedFrame>; 2],
+    /// Base images per side, one per tare, in order.
+    pub bases: [Vec<RecordedFrame>; 2],
+    /// End-effector velocity, tool frame, m/s.
+    pub twists: Vec<Stamped<[f64; 3]>>,
+    /// End-effector pose, base frame: position (m), quaternion (x, y, z, w).
+    pub poses: Vec<Stamped<([f64; 3], [f64; 4])>>,
+    /// Force at the end effector, tool frame, N.
+    pub wrenches: Vec<Stamped<[f64; 3]>>,
+    /// Messages on other topics (ignored).
+    pub ignored_messages: u64,
+    /// Why reading stopped early, if it did (the data before it is kept).
+    pub truncated: Option<String>,
+}
+
+fn decode_frame(data: &[u8], log_time: u64, topic: &str) -> Result<RecordedFrame> {
+    let msg = messages::decode_image(data)?;
+    let (rows, cols) = (msg.height as usize, msg.width as usize);
+    let step = msg.step as usize;
+    let mut rgb = Vec::with_capacity(rows * cols * 3);
+    let row = |y: usize| &msg.data[y * step..y * step + step];
+    match msg.encoding {
+        "rgb8" | "bgr8" if step >= cols * 3 => {
+            for y in 0..rows {
+                let r = &row(y)[..cols * 3];
+                if msg.encoding == "rgb8" {
+                    rgb.extend_from_slice(r);
+                } else {
+                    rgb.extend(r.chunks_exact(3).flat_map(|p| [p[2], p[1], p[0]]));
+                }
+            }
+        }
+        "mono8" => {
+            for y in 0..rows {
+                rgb.extend(row(y)[..cols].iter().flat_map(|&v| [v, v, v]));
+            }
+        }
+        other => {
+            return Err(Error::invalid(
+                "recorded image",
+                format!(
+                    "{topic}: encoding {other:?} with step {step} for width {cols} (supported: rgb8, bgr8, mono8)"
+                ),
+            ));
+        }
+    }
+    Ok(RecordedFrame {
+        capture_ns: msg.header.stamp_ns,
+        receive_ns: log_time,
+        image: RgbImage::from_vec(rows, cols, rgb)?,
+    })
+}
+
+impl Recording {
+    /// Reads `path`.
+    ///
+    /// Errors: the file cannot be read or is not MCAP ([`crate::ErrorKind::Io`],
+    /// [`crate::ErrorKind::Decode`]); a known topic holds a message that does
+    /// not decode, or images of different sizes ([`crate::ErrorKind::InvalidArgument`]).
+    pub fn open(path: impl AsRef<Path>) -> Result<Recording> {
+        let path = path.as_ref();
+        let bytes = std::fs::read(path).map_err(|error| Error::Io {
+            path: path.to_owned(),
+            error,
+        })?;
+        Recording::from_bytes(&bytes, &path.display().to_string())
+    }
+
+    /// Reads a recording held in memory; `name` names it in errors.
+    pub fn from_bytes(bytes: &[u8], name: &str) -> Result<Recording> {
+        let decode = |reason: String| Error::Decode {
+            path: name.into(),
+            reason,
+        };
+        let options = mcap::read::Options::IgnoreEndMagic.into();
+        let stream = mcap::MessageStream::new_with_options(bytes, options)
+            .map_err(|e| decode(format!("not an MCAP file ({e})")))?;
+        let mut rec = Recording::default();
+        let mut count = 0u64;
+        for message in stream {
+            let message = match message {
+                Ok(m) => m,
+                Err(e) if count == 0 => return Err(decode(format!("no readable message ({e})"))),
+                Err(e) => {
+                    rec.truncated = Some(format!("stopped after {count} messages: {e}"));
+                    break;
+                }
+            };
+            count += 1;
+            let topic = message.channel.topic.as_str();
+            let type_name = message
+                .channel
+                .schema
+                .as_ref()
+                .map(|s| s.name.as_str())
+                .unwrap_or("");
+            let known = |t: &str| {
+                if type_name == t && message.channel.message_encoding == "cdr" {
+                    Ok(())
+                } else {
+                    Err(decode(format!(
+                        "{topic} carries {type_name:?} in {:?}, the contract says {t} in cdr",
+                        message.channel.message_encoding
+                    )))
+                }
+            };
+            let data = &message.data[..];
+            let wrap = |e: Error| decode(format!("{topic} message {}: {e}", message.sequence));
+            if let Some(side) = SensorId::BOTH
+                .into_iter()
+                .find(|&s| topic == image_topic(s) || topic == base_topic(s))
+            {
+                known(IMAGE)?;
+                let frame = decode_frame(data, message.log_time, topic).map_err(wrap)?;
+                let list = if topic == base_topic(side) {
+                    &mut rec.bases
+                } else {
+                    &mut rec.frames
+                };
+                list[side.index()].push(frame);
+            } else if topic == TWIST_TOPIC {
+                known(TWIST_STAMPED)?;
+                let (h, linear, _) = messages::decode_vectors(data, TWIST_STAMPED).map_err(wrap)?;
+                rec.twists.push(Stamped {
+                    t_ns: h.stamp_ns,
+                    value: linear,
+                });
+            } else if topic == POSE_TOPIC {
+                known(POSE_STAMPED)?;
+                let (h, p, q) = messages::decode_pose(data).map_err(wrap)?;
+                rec.poses.push(Stamped {
+                    t_ns: h.stamp_ns,
+                    value: (p, q),
+                });
+            } else if topic == WRENCH_TOPIC {
+                known(WRENCH_STAMPED)?;
+                let (h, force, _) = messages::decode_vectors(data, WRENCH_STAMPED).map_err(wrap)?;
+                rec.wrenches.push(Stamped {
+                    t_ns: h.stamp_ns,
+                    value: force,
+                });
+            } else {
+                rec.ignored_messages += 1;
+            }
+        }
+        // A file without its closing magic was cut short even where the cut
+        // fell between records (a killed recorder): say so.
+        if rec.truncated.is_none() && !bytes.ends_with(b"\x89MCAP0\r\n") {
+            rec.truncated = Some(format!(
+                "the file ends without its footer after {count} messages (cut short?)"
+            ));
+        }
+        // Reordered messages are put back in time order.
+        for list in rec.frames.iter_mut().chain(rec.bases.iter_mut()) {
+            list.sort_by_key(|f| f.capture_ns);
+        }
+        rec.twists.sort_by_key(|s| s.t_ns);
+        rec.poses.sort_by_key(|s| s.t_ns);
+        rec.wrenches.sort_by_key(|s| s.t_ns);
+        let mut sizes = rec
+            .frames
+            .iter()
+            .chain(&rec.bases)
+            .flatten()
+            .map(|f| f.image.size());
+        if let Some(first) = sizes.next() {
+            if let Some(other) = sizes.find(|s| *s != first) {
+                return Err(decode(format!(
+                    "images of {}x{} and {}x{} in one recording",
+                    first.0, first.1, other.0, other.1
+                )));
+            }
+        }
+        Ok(rec)
+    }
+
+    /// `(rows, cols)` of the images, if there are any.
+    pub fn image_size(&self) -> Option<(usize, usize)> {
+        self.frames
+            .iter()
+            .chain(&self.bases)
+            .flatten()
+            .next()
+            .map(|f| f.image.size())
+    }
+
+    /// The base image of a side: its first recorded base, or (DESIGN.md) its
+    /// first frame when the file has none.
+    pub fn base(&self, side: SensorId) -> Option<&RecordedFrame> {
+        self.bases[side.index()]
+            .first()
+            .or_else(|| self.frames[side.index()].first())
+    }
+
+    /// The recorded twist nearest in time to `t_ns` within `tolerance_ns`.
+    pub fn twist_at(&self, t_ns: u64, tolerance_ns: u64) -> Option<[f64; 3]> {
+        let i = self.twists.partition_point(|s| s.t_ns < t_ns);
+        [i.checked_sub(1), Some(i)]
+            .into_iter()
+            .flatten()
+            .filter_map(|k| self.twists.get(k))
+            .filter(|s| s.t_ns.abs_diff(t_ns) <= tolerance_ns)
+            .min_by_key(|s| s.t_ns.abs_diff(t_ns))
+            .map(|s| s.value)
+    }
+}
+
+/// How a replay is paced.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Pacing {
+    /// As recorded: frames are delivered at their recorded spacing, and
+    /// stamped on this host's monotonic clock.
+    RealTime,
+    /// `n` times faster than recorded (stamped on the monotonic clock, the
+    /// spacing divided by `n`).
+    Speed(f64),
+    /// As fast as they are read, stamped with the recorded times.
+    Fast,
+}
+
+/// One side of a recording as a [`TactileSensor`].
+pub struct ReplaySensor {
+    recording: Arc<Recording>,
+    side: SensorId,
+    next: usize,
+    pacing: Pacing,
+    /// Monotonic time and recorded time of the replay's start.
+    origin: (u64, u64),
+}
+
+impl ReplaySensor {
+    /// Both sides of `recording`, sharing one clock origin so their frames
+    /// stay in step.
+    ///
+    /// Errors: a side has no frames; a speed that is not positive.
+    pub fn pair(recording: Arc<Recording>, pacing: Pacing) -> Result<(ReplaySensor, ReplaySensor)> {
+        if let Pacing::Speed(s) = pacing {
+            if !(s.is_finite() && s > 0.0) {
+                return Err(Error::invalid(
+                    "replay speed",
+                    format!("{s} must be positive"),
+                ));
+            }
+        }
+        for side in SensorId::BOTH {
+            if recording.frames[side.index()].is_empty() {
+                return Err(Error::invalid("recording", format!("no {side} frames")));
+            }
+        }
+        let t0 = SensorId::BOTH
+            .iter()
+            .map(|s| recording.frames[s.index()][0].capture_ns)
+            .min()
+            .unwrap_or(0);
+        let origin = (monotonic_ns(), t0);
+        let make = |side| ReplaySensor {
+            recording: recording.clone(),
+            side,
+            next: 0,
+            pacing,
+            origin,
+        };
+        Ok((make(SensorId::Left), make(SensorId::Right)))
+    }
+
+    /// Frames left to deliver.
+    pub fn remaining(&self) -> usize {
+        self.recording.frames[self.side.index()].len() - self.next
+    }
+}
+
+impl TactileSensor for ReplaySensor {
+    fn id(&self) -> SensorId {
+        self.side
+    }
+
+    fn image_size(&self) -> (usize, usize) {
+        self.recording.image_size().unwrap_or((0, 0))
+    }
+
+    fn read_into(&mut self, frame: &mut Frame) -> Result<()> {
+        let frames = &self.recording.frames[self.side.index()];
+        let Some(recorded) = frames.get(self.next) else {
+            return Err(Error::Sensor {
+                sensor: format!("{} replay", self.side),
+                reason: format!("end of recording after {} frames", frames.len()),
+            });
+        };
+        frame.image.check_size(
+            "replay frame buffer",
+            recorded.image.rows(),
+            recorded.image.cols(),
+        )?;
+        let speed = match self.pacing {
+            Pacing::RealTime => Some(1.0),
+            Pacing::Speed(s) => Some(s),
+            Pacing::Fast => None,
+        };
+        let (capture, receive) = match speed {
+            None => (
+                recorded.capture_ns,
+                recorded.receive_ns.max(recorded.capture_ns),
+            ),
+            Some(s) => {
+                let at =
+                    |t: u64| self.origin.0 + (t.saturating_sub(self.origin.1) as f64 / s) as u64;
+                let (capture, receive) = (
+                    at(recorded.capture_ns),
+                    at(recorded.receive_ns.max(recorded.capture_ns)),
+                );
+                let now = monotonic_ns();
+                if receive > now {
+                    std::thread::sleep(std::time::Duration::from_nanos(receive - now));
+                }
+                (capture, receive)
+            }
+        };
+        frame.image.copy_from(&recorded.image);
+        frame.sensor = self.side;
+        frame.seq = self.next as u64;
+        frame.capture_ns = capture;
+        frame.receive_ns = receive;
+        self.next += 1;
+        Ok(())
+    }
+}
