@@ -103,7 +103,7 @@ fn max_norm(u: &[Vec<f32>], v: &[Vec<f32>]) -> f32 {
 }
 
 /// Registers DejaVu Sans for the labels; false if it is not installed.
-fn register_font() -> bool {
+pub(crate) fn register_font() -> bool {
     const CANDIDATES: [&str; 2] = [
         "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
         "/usr/share/fonts/TTF/DejaVuSans.ttf",

@@ -3,6 +3,7 @@
 
 mod bench;
 mod demo;
+mod eval;
 mod hhd;
 mod metrics;
 mod output;
@@ -35,6 +36,7 @@ enum Command {
     Metrics(metrics::Args),
     Record(record::RecordArgs),
     Replay(record::ReplayArgs),
+    Eval(eval::Args),
 }
 
 fn main() -> ExitCode {
@@ -49,6 +51,7 @@ fn main() -> ExitCode {
         Command::Metrics(args) => metrics::run(&args),
         Command::Record(args) => record::record(&args),
         Command::Replay(args) => record::replay(&args),
+        Command::Eval(args) => eval::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -4,8 +4,10 @@
 
 mod metrics;
 mod open_loop;
+mod trials;
 
 pub use metrics::{
     LINE_SAMPLES_PER_PATH_SAMPLE, Metrics, SUCCESS_FRACTION, Trajectory, discrete_frechet,
 };
 pub use open_loop::{OpenLoopReport, open_loop};
+pub use trials::{Aggregate, TrialReport, TrialSpec, goals, run_trial};

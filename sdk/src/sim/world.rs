@@ -325,6 +325,19 @@ pub fn run_closed_loop<P: Policy>(
     policy: P,
     seconds: f64,
 ) -> Result<RunReport> {
+    run_closed_loop_recorded(config, policy, seconds, None)
+}
+
+/// As [`run_closed_loop`], also writing the trial to `recorder`: both
+/// sensors' frames (and the base pair), and at every command tick the
+/// robot's twist (tool frame), pose (base frame) and the force at the
+/// fingers (tool frame).
+pub fn run_closed_loop_recorded<P: Policy>(
+    config: WorldConfig,
+    policy: P,
+    seconds: f64,
+    mut recorder: Option<&mut crate::record::Recorder>,
+) -> Result<RunReport> {
     if !(seconds.is_finite() && seconds > 0.0) {
         return Err(Error::invalid(
             "seconds",
@@ -344,6 +357,10 @@ pub fn run_closed_loop<P: Policy>(
     // Tare on the grasp before anyone pushes.
     world.read_frames(&mut pair)?;
     controller.tare(&pair)?;
+    if let Some(rec) = recorder.as_deref_mut() {
+        rec.base_image(&pair.left)?;
+        rec.base_image(&pair.right)?;
+    }
 
     let start = world.robot.state()?.position;
     let cmd_period_ns = (1e9 / world.config.profile.rate_hz).round() as u64;
@@ -370,6 +387,10 @@ pub fn run_closed_loop<P: Policy>(
             world.read_frames(&mut pair)?;
             let render = t.elapsed();
             controller.perceive(&pair);
+            if let Some(rec) = recorder.as_deref_mut() {
+                rec.image(&pair.left)?;
+                rec.image(&pair.right)?;
+            }
             frames += 1;
             if (t.elapsed() - render).as_secs_f64() > frame_period_s {
                 missed += 1;
@@ -401,6 +422,12 @@ pub fn run_closed_loop<P: Policy>(
                 }
             }
             let state = world.robot.state()?;
+            if let Some(rec) = recorder.as_deref_mut() {
+                let q = nalgebra::UnitQuaternion::from_rotation_matrix(&state.tool_to_base);
+                rec.twist(now, (state.tool_to_base.inverse() * state.velocity).into())?;
+                rec.pose(now, state.position.into(), [q.i, q.j, q.k, q.w])?;
+                rec.wrench(now, world.finger_force_tool()?.into(), [0.0; 3])?;
+            }
             samples.push(Sample {
                 t_s,
                 velocity: v.into(),

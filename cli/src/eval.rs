@@ -1,0 +1,372 @@
+//! `tactile eval`: the closed-loop HIL task, trials with metrics, a
+//! recording per trial, and pictures of the trajectories and metrics.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use plotters::prelude::*;
+use serde::Serialize;
+use tactile::embodiment::profiles::Profile;
+use tactile::eval::{Aggregate, TrialReport, TrialSpec, goals, run_trial};
+use tactile::perception::{Mode, PipelineConfig, Representation};
+use tactile::policy::{OnnxOptions, OnnxPolicy};
+use tactile::record::{Recorder, RecorderOptions};
+use tactile::sim::reference_policy_model;
+
+use crate::output::{print_json, print_text};
+
+/// The paper's goal-reaching task on a simulated student: the simulated
+/// human guides the object to goal K (0, 1 or 2) of the embodiment, the
+/// tactile stream drives the controller, every trial is measured.
+///
+/// Prints per trial and over trials `frechet_m`, `rmse_m`,
+/// `path_inefficiency`, `resistive_force_n`, `duration_s` and `success`.
+/// With --out, writes per trial an MCAP recording and the trajectory JSON
+/// (the input of `tactile metrics`), plus trajectories.svg, metrics.svg and
+/// report.json.
+#[derive(clap::Args)]
+pub struct Args {
+    /// The robot: `sim:PROFILE` (panda, gantry3d, lbr_med, duaro1).
+    #[arg(long, value_name = "sim:PROFILE")]
+    embodiment: String,
+    /// Which of the embodiment's three goals.
+    #[arg(long, value_parser = clap::value_parser!(u8).range(0..3))]
+    goal: u8,
+    /// The policy (default: the reference policy v = F / B).
+    #[arg(long, value_name = "MODEL.onnx")]
+    policy: Option<PathBuf>,
+    /// Trials (seeds seed, seed+1, ...).
+    #[arg(long, default_value_t = 3)]
+    trials: usize,
+    /// Simulated seconds per trial.
+    #[arg(long, default_value_t = 8.0)]
+    seconds: f64,
+    /// First seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Perception mode (without --policy; a model declares its own).
+    #[arg(long, default_value = "compat")]
+    mode: Mode,
+    /// Folder for recordings, trajectories and pictures.
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// One JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Serialize)]
+struct Report<'a> {
+    embodiment: &'a str,
+    goal_index: u8,
+    goal: [f64; 3],
+    policy: String,
+    trials: &'a [TrialReport],
+    aggregate: Aggregate,
+}
+
+fn load_policy(args: &Args, profile: &Profile) -> Result<(OnnxPolicy, PipelineConfig, String)> {
+    match &args.policy {
+        Some(path) => {
+            let bytes =
+                std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+            let meta = tactile::policy::read_metadata_props(&bytes).unwrap_or_default();
+            let pipeline = PipelineConfig {
+                representation: match meta.get("tactile.representation").map(String::as_str) {
+                    Some("sf") => Representation::ShearField,
+                    _ => Representation::Hhd,
+                },
+                mode: match meta.get("tactile.preprocessing").map(String::as_str) {
+                    Some("fast") => Mode::Fast,
+                    _ => Mode::Compat,
+                },
+                ..PipelineConfig::default()
+            };
+            let name = path.display().to_string();
+            Ok((
+                OnnxPolicy::from_bytes(&name, &bytes, &pipeline, &OnnxOptions::default())?,
+                pipeline,
+                name,
+            ))
+        }
+        None => {
+            let pipeline = PipelineConfig {
+                mode: args.mode,
+                ..PipelineConfig::default()
+            };
+            let model = reference_policy_model(&pipeline, &profile.grasp, 30.0)?;
+            Ok((
+                OnnxPolicy::from_bytes("reference", &model, &pipeline, &OnnxOptions::default())?,
+                pipeline,
+                "reference".into(),
+            ))
+        }
+    }
+}
+
+pub fn run(args: &Args) -> Result<()> {
+    let name = args.embodiment.strip_prefix("sim:").with_context(|| {
+        format!(
+            "--embodiment {:?}: only simulated robots here, as sim:PROFILE",
+            args.embodiment
+        )
+    })?;
+    let profile = Profile::by_name(name)?;
+    if profile.viscous.is_some() {
+        bail!(
+            "{name} is the demonstration robot; evaluate a student (panda, gantry3d, lbr_med, duaro1)"
+        );
+    }
+    if args.trials == 0 || !(args.seconds.is_finite() && args.seconds > 0.0) {
+        bail!("--trials must be at least 1 and --seconds positive");
+    }
+    let goal = goals(&profile.workspace)[args.goal as usize];
+    let (mut policy, pipeline, policy_name) = load_policy(args, &profile)?;
+    if let Some(dir) = &args.out {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    let bar = indicatif::ProgressBar::new(args.trials as u64).with_style(
+        indicatif::ProgressStyle::with_template(
+            "{prefix} [{bar:30}] {pos}/{len} trials, {elapsed} ({eta} left)",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar.set_prefix(format!("{name} goal {}", args.goal));
+    let mut trials = Vec::with_capacity(args.trials);
+    for k in 0..args.trials {
+        let spec = TrialSpec {
+            goal,
+            pipeline,
+            trial: k,
+            seed: args.seed + k as u64,
+            seconds: args.seconds,
+        };
+        let mut recorder = match &args.out {
+            Some(dir) => Some(Recorder::create(
+                dir.join(format!("trial{k}.mcap")),
+                RecorderOptions::default(),
+            )?),
+            None => None,
+        };
+        let report = run_trial(&profile, &spec, &mut policy, recorder.as_mut())
+            .with_context(|| format!("trial {k}"))?;
+        if let (Some(rec), Some(dir)) = (recorder, &args.out) {
+            rec.finish()?;
+            let traj = serde_json::to_string(&report.trajectory)?;
+            std::fs::write(dir.join(format!("trial{k}.json")), traj)?;
+        }
+        trials.push(report);
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let report = Report {
+        embodiment: profile.name,
+        goal_index: args.goal,
+        goal: goal.into(),
+        policy: policy_name,
+        aggregate: Aggregate::of(&trials),
+        trials: &trials,
+    };
+    if let Some(dir) = &args.out {
+        std::fs::write(
+            dir.join("report.json"),
+            serde_json::to_string_pretty(&report)?,
+        )?;
+        let fonts = crate::demo::register_font();
+        draw_trajectories(
+            &dir.join("trajectories.svg"),
+            &profile,
+            goal.into(),
+            &trials,
+            fonts,
+        )?;
+        draw_metrics(&dir.join("metrics.svg"), &report, fonts)?;
+    }
+    if args.json {
+        return print_json(&report);
+    }
+    let a = &report.aggregate;
+    let opt = |v: Option<f64>, unit: &str| v.map_or("-".to_string(), |x| format!("{x:.3}{unit}"));
+    let mut text = format!(
+        "{} goal {} ({:?}), {} trials, policy {}\n",
+        profile.name, args.goal, report.goal, a.trials, report.policy
+    );
+    text += "trial  success  frechet   rmse      inefficiency  force    duration\n";
+    for t in &trials {
+        let m = &t.metrics;
+        text += &format!(
+            "{:5}  {:7}  {:.4} m  {:9} {:13} {:.2} N  {}\n",
+            t.trial,
+            m.success,
+            m.frechet_m,
+            opt(m.rmse_m, " m"),
+            opt(m.path_inefficiency, ""),
+            m.resistive_force_n,
+            opt(m.duration_s, " s")
+        );
+    }
+    text += &format!(
+        "all    {:.0} %     {:.4} m  {:9} {:13} {:.2} N  {}\n",
+        a.success_rate * 100.0,
+        a.frechet_m,
+        opt(a.rmse_m, " m"),
+        opt(a.path_inefficiency, ""),
+        a.resistive_force_n,
+        opt(a.duration_s, " s")
+    );
+    print_text(&text)
+}
+
+const COLOURS: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+];
+
+/// Trajectories against the straight line and the goal tolerance (like the
+/// paper's Fig. 5): top view (x, y) and side view (x, z).
+fn draw_trajectories(
+    path: &Path,
+    profile: &Profile,
+    goal: [f64; 3],
+    trials: &[TrialReport],
+    fonts: bool,
+) -> Result<()> {
+    let root = SVGBackend::new(path, (1000, 480)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let panels = root.split_evenly((1, 2));
+    let ws = profile.workspace;
+    let tolerance = tactile::eval::SUCCESS_FRACTION * ws.longest_side();
+    for (panel, (a, b, label)) in panels.iter().zip([
+        (0usize, 1usize, "top view: x, y (m)"),
+        (0, 2, "side view: x, z (m)"),
+    ]) {
+        let pad = |i: usize| 0.05 * (ws.max[i] - ws.min[i]);
+        let mut chart = ChartBuilder::on(panel)
+            .margin(12)
+            .x_label_area_size(if fonts { 30 } else { 0 })
+            .y_label_area_size(if fonts { 50 } else { 0 })
+            .caption(
+                if fonts {
+                    format!("{} — {label}", profile.name)
+                } else {
+                    String::new()
+                },
+                ("sans-serif", 16),
+            )
+            .build_cartesian_2d(
+                ws.min[a] - pad(a)..ws.max[a] + pad(a),
+                ws.min[b] - pad(b)..ws.max[b] + pad(b),
+            )?;
+        if fonts {
+            chart.configure_mesh().light_line_style(WHITE).draw()?;
+        }
+        chart.draw_series(std::iter::once(Rectangle::new(
+            [(ws.min[a], ws.min[b]), (ws.max[a], ws.max[b])],
+            BLACK.stroke_width(1),
+        )))?;
+        let circle: Vec<(f64, f64)> = (0..=64)
+            .map(|k| {
+                let t = k as f64 / 64.0 * std::f64::consts::TAU;
+                (goal[a] + tolerance * t.cos(), goal[b] + tolerance * t.sin())
+            })
+            .collect();
+        chart.draw_series(std::iter::once(PathElement::new(
+            circle,
+            RGBColor(120, 120, 120).stroke_width(1),
+        )))?;
+        for (k, t) in trials.iter().enumerate() {
+            let colour = COLOURS[k % COLOURS.len()];
+            let start = t.trajectory.start;
+            chart.draw_series(std::iter::once(PathElement::new(
+                vec![(start[a], start[b]), (goal[a], goal[b])],
+                RGBColor(160, 160, 160).stroke_width(1),
+            )))?;
+            let points: Vec<(f64, f64)> = t.trajectory.path.iter().map(|p| (p[a], p[b])).collect();
+            chart.draw_series(std::iter::once(PathElement::new(
+                points,
+                colour.stroke_width(2),
+            )))?;
+            chart.draw_series(std::iter::once(Circle::new(
+                (start[a], start[b]),
+                4,
+                colour.filled(),
+            )))?;
+        }
+        chart.draw_series(std::iter::once(Cross::new(
+            (goal[a], goal[b]),
+            6,
+            RED.stroke_width(2),
+        )))?;
+    }
+    root.present()?;
+    Ok(())
+}
+
+/// The metrics as a table.
+fn draw_metrics(path: &Path, report: &Report<'_>, fonts: bool) -> Result<()> {
+    let rows = report.trials.len() + 2;
+    let root = SVGBackend::new(path, (820, (rows as u32 + 1) * 26 + 20)).into_drawing_area();
+    root.fill(&WHITE)?;
+    if !fonts {
+        root.present()?;
+        return Ok(());
+    }
+    let opt = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.4}"));
+    let header = [
+        "trial",
+        "success",
+        "Fréchet (m)",
+        "RMSE (m)",
+        "inefficiency",
+        "force (N)",
+        "duration (s)",
+    ];
+    let mut lines: Vec<[String; 7]> = vec![header.map(str::to_string)];
+    for t in report.trials {
+        let m = &t.metrics;
+        lines.push([
+            t.trial.to_string(),
+            m.success.to_string(),
+            format!("{:.4}", m.frechet_m),
+            opt(m.rmse_m),
+            opt(m.path_inefficiency),
+            format!("{:.2}", m.resistive_force_n),
+            opt(m.duration_s),
+        ]);
+    }
+    let a = &report.aggregate;
+    lines.push([
+        "all".into(),
+        format!("{:.0} %", a.success_rate * 100.0),
+        format!("{:.4}", a.frechet_m),
+        opt(a.rmse_m),
+        opt(a.path_inefficiency),
+        format!("{:.2}", a.resistive_force_n),
+        opt(a.duration_s),
+    ]);
+    let title = format!(
+        "{} goal {} — policy {}",
+        report.embodiment, report.goal_index, report.policy
+    );
+    root.draw(&Text::new(title, (10, 8), ("sans-serif", 16).into_font()))?;
+    for (r, line) in lines.iter().enumerate() {
+        for (c, cell) in line.iter().enumerate() {
+            let style = if r == 0 || r == lines.len() - 1 {
+                ("sans-serif", 15).into_font().style(FontStyle::Bold)
+            } else {
+                ("sans-serif", 15).into_font()
+            };
+            root.draw(&Text::new(
+                cell.clone(),
+                (10 + c as i32 * 115, 36 + r as i32 * 26),
+                style,
+            ))?;
+        }
+    }
+    root.present()?;
+    Ok(())
+}
