@@ -10,7 +10,9 @@ CARGO ?= cargo
 VENV_PY := .venv/bin/python
 export ORT_DYLIB_PATH ?= $(CURDIR)/.deps/onnxruntime/lib/libonnxruntime.so
 
-.PHONY: setup demo test lint bench compare clean lib header check-abi test-c test-cpp test-python install
+.PHONY: setup demo test lint bench compare clean lib header check-abi test-c test-cpp test-python install fuzz
+
+FUZZ_SECONDS ?= 60
 
 PREFIX ?= /usr/local
 PROFILE ?= release
@@ -35,6 +37,16 @@ test: lint
 	$(VENV_PY) bench/python_pipeline.py --check
 	TACTILE_BIN=target/debug/tactile $(VENV_PY) -m pytest -q tests/python
 	$(MAKE) --no-print-directory test-cpp test-python check-abi
+	$(MAKE) --no-print-directory fuzz FUZZ_SECONDS=20
+
+# Coverage-guided fuzzing of the recording reader (cargo fuzz, libFuzzer).
+# make test runs it for 20 s; `make fuzz FUZZ_SECONDS=3600` for a real run.
+# The machine's stable toolchain is told to accept the sanitizer flags.
+fuzz: setup
+	mkdir -p fuzz/corpus/recording
+	cd fuzz && RUSTC_BOOTSTRAP=1 cargo fuzz run recording corpus/recording seeds/recording -- \
+		-max_total_time=$(FUZZ_SECONDS) -max_len=65536 -rss_limit_mb=2048 -print_final_stats=1 2>&1 \
+		| grep -E "^(Done|stat::number_of_executed_units)|ERROR|panicked" ; test $${PIPESTATUS[0]} -eq 0
 
 # libtactile.so with only tactile_* exported (see scripts/link-libtactile.sh).
 lib: setup

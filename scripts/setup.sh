@@ -53,6 +53,13 @@ if [[ ! -x "$VENV/bin/python" || "$(cat "$stamp" 2>/dev/null)" != "$want" ]]; th
     echo "$want" >"$stamp"
 fi
 
+# --- cargo-fuzz (the reader's fuzz target in make test) ---------------------
+if ! command -v cargo-fuzz >/dev/null 2>&1 && [[ ! -x "$HOME/.cargo/bin/cargo-fuzz" ]]; then
+    ((CHECK_ONLY)) && die "cargo-fuzz missing"
+    log "installing cargo-fuzz"
+    cargo install --quiet --locked cargo-fuzz@0.13.2 || die "cargo install cargo-fuzz failed"
+fi
+
 # --- ONNX Runtime -----------------------------------------------------------
 # The shared library from the PyPI wheel (no network but the registries here).
 ORT_LIB="$ORT_DIR/lib/libonnxruntime.so.$ORT_VERSION"

@@ -145,3 +145,25 @@ fn replay_paces_frames_by_their_recorded_times() {
     assert!(end.to_string().contains("end of recording"));
     assert!(ReplaySensor::pair(rec, Pacing::Speed(0.0)).is_err());
 }
+
+#[test]
+fn inputs_found_by_fuzzing_are_refused_or_read_without_panicking() {
+    // A capacity-overflow panic and a 4 GiB allocation inside the mcap
+    // crate, both on files the fuzzer made (fuzz/ has the target).
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/fuzz");
+    let mut seen = 0;
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        let bytes = std::fs::read(&path).unwrap();
+        match Recording::from_bytes(&bytes, "fuzz") {
+            Ok(rec) => assert!(
+                rec.truncated.is_some() || rec.frames[0].is_empty(),
+                "{}",
+                path.display()
+            ),
+            Err(e) => assert_eq!(e.kind(), ErrorKind::Decode, "{}: {e}", path.display()),
+        }
+        seen += 1;
+    }
+    assert!(seen >= 2);
+}

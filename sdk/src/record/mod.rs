@@ -8,6 +8,7 @@
 //! (`WrenchStamped`, tool frame). Other topics are ignored when reading.
 
 mod cdr;
+mod mcap_read;
 pub mod messages;
 mod reader;
 mod writer;

@@ -7,6 +7,7 @@
 //! and says so in [`Recording::truncated`]; a file that is not MCAP, or
 //! whose images are not what they claim, is an error.
 
+use std::collections::HashMap;
 use std::path::Path;
 use std::sync::Arc;
 
@@ -115,84 +116,111 @@ impl Recording {
             path: name.into(),
             reason,
         };
-        let options = mcap::read::Options::IgnoreEndMagic.into();
-        let stream = mcap::MessageStream::new_with_options(bytes, options)
-            .map_err(|e| decode(format!("not an MCAP file ({e})")))?;
         let mut rec = Recording::default();
         let mut count = 0u64;
-        for message in stream {
-            let message = match message {
-                Ok(m) => m,
-                Err(e) if count == 0 => return Err(decode(format!("no readable message ({e})"))),
-                Err(e) => {
-                    rec.truncated = Some(format!("stopped after {count} messages: {e}"));
-                    break;
-                }
-            };
+        let mut failure: Option<Error> = None;
+        let read = super::mcap_read::read(bytes, |channels, message| {
+            let result = rec.add(channels, &message, name);
             count += 1;
-            let topic = message.channel.topic.as_str();
-            let type_name = message
-                .channel
-                .schema
-                .as_ref()
-                .map(|s| s.name.as_str())
-                .unwrap_or("");
-            let known = |t: &str| {
-                if type_name == t && message.channel.message_encoding == "cdr" {
-                    Ok(())
-                } else {
-                    Err(decode(format!(
-                        "{topic} carries {type_name:?} in {:?}, the contract says {t} in cdr",
-                        message.channel.message_encoding
-                    )))
-                }
-            };
-            let data = &message.data[..];
-            let wrap = |e: Error| decode(format!("{topic} message {}: {e}", message.sequence));
-            if let Some(side) = SensorId::BOTH
-                .into_iter()
-                .find(|&s| topic == image_topic(s) || topic == base_topic(s))
-            {
-                known(IMAGE)?;
-                let frame = decode_frame(data, message.log_time, topic).map_err(wrap)?;
-                let list = if topic == base_topic(side) {
-                    &mut rec.bases
-                } else {
-                    &mut rec.frames
-                };
-                list[side.index()].push(frame);
-            } else if topic == TWIST_TOPIC {
-                known(TWIST_STAMPED)?;
-                let (h, linear, _) = messages::decode_vectors(data, TWIST_STAMPED).map_err(wrap)?;
-                rec.twists.push(Stamped {
-                    t_ns: h.stamp_ns,
-                    value: linear,
-                });
-            } else if topic == POSE_TOPIC {
-                known(POSE_STAMPED)?;
-                let (h, p, q) = messages::decode_pose(data).map_err(wrap)?;
-                rec.poses.push(Stamped {
-                    t_ns: h.stamp_ns,
-                    value: (p, q),
-                });
-            } else if topic == WRENCH_TOPIC {
-                known(WRENCH_STAMPED)?;
-                let (h, force, _) = messages::decode_vectors(data, WRENCH_STAMPED).map_err(wrap)?;
-                rec.wrenches.push(Stamped {
-                    t_ns: h.stamp_ns,
-                    value: force,
-                });
-            } else {
-                rec.ignored_messages += 1;
-            }
+            result.map_err(|e| {
+                let text = e.to_string();
+                failure = Some(e);
+                text
+            })
+        });
+        if let Some(e) = failure {
+            return Err(e);
         }
-        // A file without its closing magic was cut short even where the cut
-        // fell between records (a killed recorder): say so.
-        if rec.truncated.is_none() && !bytes.ends_with(b"\x89MCAP0\r\n") {
+        match read {
+            Err(reason) => return Err(decode(reason)),
+            Ok((_, super::mcap_read::Stop::Damaged(why))) if count == 0 => {
+                return Err(decode(format!("no readable message ({why})")));
+            }
+            Ok((_, super::mcap_read::Stop::Damaged(why))) => {
+                rec.truncated = Some(format!("stopped after {count} messages: {why}"));
+            }
+            Ok((_, super::mcap_read::Stop::End)) => {}
+        }
+        if rec.truncated.is_none() && !bytes.ends_with(MAGIC) {
+            // A file without its closing magic was cut short even where the
+            // cut fell between records (a killed recorder): say so.
             rec.truncated = Some(format!(
                 "the file ends without its footer after {count} messages (cut short?)"
             ));
         }
+        rec.finish(name)?;
+        Ok(rec)
+    }
+
+    /// Files one message.
+    fn add(
+        &mut self,
+        channels: &HashMap<u16, super::mcap_read::Channel>,
+        message: &super::mcap_read::Message,
+        name: &str,
+    ) -> Result<()> {
+        let decode = |reason: String| Error::Decode {
+            path: name.into(),
+            reason,
+        };
+        let Some(channel) = channels.get(&message.channel) else {
+            return Ok(());
+        };
+        let topic = channel.topic.as_str();
+        let known = |t: &str| {
+            if channel.schema == t && channel.encoding == "cdr" {
+                Ok(())
+            } else {
+                Err(decode(format!(
+                    "{topic} carries {:?} in {:?}, the contract says {t} in cdr",
+                    channel.schema, channel.encoding
+                )))
+            }
+        };
+        let data = &message.data[..];
+        let wrap = |e: Error| decode(format!("{topic} message {}: {e}", message.sequence));
+        if let Some(side) = SensorId::BOTH
+            .into_iter()
+            .find(|&s| topic == image_topic(s) || topic == base_topic(s))
+        {
+            known(IMAGE)?;
+            let frame = decode_frame(data, message.log_time, topic).map_err(wrap)?;
+            let list = if topic == base_topic(side) {
+                &mut self.bases
+            } else {
+                &mut self.frames
+            };
+            list[side.index()].push(frame);
+        } else if topic == TWIST_TOPIC {
+            known(TWIST_STAMPED)?;
+            let (h, linear, _) = messages::decode_vectors(data, TWIST_STAMPED).map_err(wrap)?;
+            self.twists.push(Stamped {
+                t_ns: h.stamp_ns,
+                value: linear,
+            });
+        } else if topic == POSE_TOPIC {
+            known(POSE_STAMPED)?;
+            let (h, p, q) = messages::decode_pose(data).map_err(wrap)?;
+            self.poses.push(Stamped {
+                t_ns: h.stamp_ns,
+                value: (p, q),
+            });
+        } else if topic == WRENCH_TOPIC {
+            known(WRENCH_STAMPED)?;
+            let (h, force, _) = messages::decode_vectors(data, WRENCH_STAMPED).map_err(wrap)?;
+            self.wrenches.push(Stamped {
+                t_ns: h.stamp_ns,
+                value: force,
+            });
+        } else {
+            self.ignored_messages += 1;
+        }
+        Ok(())
+    }
+
+    /// Orders what was read and checks it is consistent.
+    fn finish(&mut self, name: &str) -> Result<()> {
+        let rec = self;
         // Reordered messages are put back in time order.
         for list in rec.frames.iter_mut().chain(rec.bases.iter_mut()) {
             list.sort_by_key(|f| f.capture_ns);
@@ -208,13 +236,16 @@ impl Recording {
             .map(|f| f.image.size());
         if let Some(first) = sizes.next() {
             if let Some(other) = sizes.find(|s| *s != first) {
-                return Err(decode(format!(
-                    "images of {}x{} and {}x{} in one recording",
-                    first.0, first.1, other.0, other.1
-                )));
+                return Err(Error::Decode {
+                    path: name.into(),
+                    reason: format!(
+                        "images of {}x{} and {}x{} in one recording",
+                        first.0, first.1, other.0, other.1
+                    ),
+                });
             }
         }
-        Ok(rec)
+        Ok(())
     }
 
     /// `(rows, cols)` of the images, if there are any.
@@ -247,6 +278,8 @@ impl Recording {
             .map(|s| s.value)
     }
 }
+
+const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
 
 /// How a replay is paced.
 #[derive(Debug, Clone, Copy, PartialEq)]
