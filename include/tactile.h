@@ -201,6 +201,16 @@ typedef struct tactile_pipeline tactile_pipeline;
 typedef struct tactile_policy tactile_policy;
 
 /**
+ * A recorder. Opaque.
+ */
+typedef struct tactile_recorder tactile_recorder;
+
+/**
+ * A replay of a recording. Opaque.
+ */
+typedef struct tactile_replay tactile_replay;
+
+/**
  * A synthetic GelSlim. Opaque.
  */
 typedef struct tactile_synthetic tactile_synthetic;
@@ -808,6 +818,115 @@ tactile_status tactile_policy_infer(tactile_policy *policy,
                                     const float *tensor,
                                     size_t len,
                                     float *velocity);
+
+/**
+ * Creates `path` (truncating it) and returns a recorder writing the
+ * recording contract's topics. On failure `*out` is NULL. Thread safety:
+ * any thread.
+ *
+ * # Safety
+ * `path` NUL-terminated; `out` writable for a pointer.
+ */
+tactile_status tactile_recorder_open(const char *path, tactile_recorder **out_recorder);
+
+/**
+ * Records one frame of `side` (`TACTILE_SIDE_*`): `rows x cols` RGB,
+ * `len` bytes, captured and received at the given monotonic ns; non-zero
+ * `is_base` records it as the side's base (tare) image. Thread safety:
+ * one call at a time per handle.
+ *
+ * # Safety
+ * `rgb` readable for `len` bytes.
+ */
+tactile_status tactile_recorder_write_frame(tactile_recorder *recorder,
+                                            uint32_t side,
+                                            const uint8_t *rgb,
+                                            size_t len,
+                                            uint32_t rows,
+                                            uint32_t cols,
+                                            uint64_t capture_ns,
+                                            uint64_t receive_ns,
+                                            uint32_t is_base);
+
+/**
+ * Records the robot's state at `t_ns`: end-effector velocity (tool frame,
+ * m/s), position (base frame, m), orientation (quaternion x, y, z, w), and
+ * the force at the fingers (tool frame, N). Each pointer may be NULL to
+ * leave that topic out. Thread safety: one call at a time per handle.
+ *
+ * # Safety
+ * Non-NULL pointers readable for 3, 3, 4 and 3 doubles.
+ */
+tactile_status tactile_recorder_write_state(tactile_recorder *recorder,
+                                            uint64_t t_ns,
+                                            const double *twist,
+                                            const double *position,
+                                            const double *orientation,
+                                            const double *force);
+
+/**
+ * Finishes the file (summary and index) and frees the recorder. A
+ * recorder freed without this still finishes its file. Thread safety:
+ * not while another call uses the handle.
+ */
+tactile_status tactile_recorder_close(tactile_recorder *recorder);
+
+/**
+ * Opens a recording for replay: `speed` 1 is real time, N is N times
+ * faster, 0 is as fast as possible (frames then keep their recorded
+ * stamps). A file cut short replays its readable part. On failure `*out`
+ * is NULL. Thread safety: any thread.
+ *
+ * # Safety
+ * `path` NUL-terminated; `out` writable for a pointer.
+ */
+tactile_status tactile_replay_open(const char *path, double speed, tactile_replay **out_replay);
+
+/**
+ * The recording's image size and frames per side (`pairs`: the smaller
+ * count), and whether it was cut short (`truncated` non-zero). Any pointer
+ * may be NULL. Thread safety: one call at a time per handle.
+ *
+ * # Safety
+ * Non-NULL pointers writable.
+ */
+tactile_status tactile_replay_info(tactile_replay *replay,
+                                   uint32_t *rows,
+                                   uint32_t *cols,
+                                   uint64_t *pairs,
+                                   uint32_t *truncated);
+
+/**
+ * Copies a side's base image (its recorded base, or its first frame when
+ * the file has none) into `rgb` (`len` bytes). Thread safety: one call at
+ * a time per handle.
+ *
+ * # Safety
+ * `rgb` writable for `len` bytes.
+ */
+tactile_status tactile_replay_base(tactile_replay *replay, uint32_t side, uint8_t *rgb, size_t len);
+
+/**
+ * The next pair (waiting as the pacing says) into `left` and `right`
+ * (`len` bytes each); stamps into `left_info`/`right_info` (may be NULL).
+ * At the end: `TACTILE_ERR_SENSOR` ("end of recording"). Thread safety:
+ * one call at a time per handle.
+ *
+ * # Safety
+ * `left`/`right` writable for `len` bytes; infos NULL or writable.
+ */
+tactile_status tactile_replay_read(tactile_replay *replay,
+                                   uint8_t *left,
+                                   uint8_t *right,
+                                   size_t len,
+                                   tactile_frame_info *left_info,
+                                   tactile_frame_info *right_info);
+
+/**
+ * Frees a replay; NULL or a dead handle is ignored. Thread safety: not
+ * while another call uses the handle.
+ */
+void tactile_replay_free(tactile_replay *replay);
 
 /**
  * A synthetic GelSlim on `side` (`TACTILE_SIDE_*`), `rows x cols`,

@@ -17,6 +17,8 @@ pub(crate) enum Kind {
     Controller,
     Synthetic,
     Camera,
+    Recorder,
+    Replay,
 }
 
 static LIVE: Mutex<BTreeSet<(Kind, usize)>> = Mutex::new(BTreeSet::new());

@@ -18,6 +18,7 @@ pub mod controller;
 mod handle;
 pub mod pipeline;
 pub mod policy;
+pub mod record;
 pub mod sensor;
 pub mod status;
 

@@ -366,6 +366,63 @@ static void test_synthetic_and_sim(void) {
     free(a), free(b);
 }
 
+/* A host records frames and robot state through the API; the replay gives
+ * the same bytes back, paced or as fast as possible. */
+static void test_record_replay(void) {
+    char path[1024];
+    tactile_recorder *rec = NULL;
+    tactile_replay *replay = NULL;
+    tactile_synthetic *left = NULL, *right = NULL;
+    tactile_frame_info li, ri;
+    unsigned char *frames[2][5], *l = malloc(IMAGE), *r = malloc(IMAGE);
+    double twist[3] = {0.01, 0.0, 0.0}, position[3] = {0.5, 0.0, 0.4}, force[3] = {2.0, 0.0, 0.0};
+    uint32_t rows = 0, cols = 0, truncated = 1;
+    uint64_t pairs = 0;
+    int k;
+    snprintf(path, sizeof path, "%s/host.mcap", fixtures);
+    CHECK_OK(tactile_recorder_open(path, &rec));
+    CHECK_OK(tactile_synthetic_new(TACTILE_SIDE_LEFT, 1, ROWS, COLS, &left));
+    CHECK_OK(tactile_synthetic_new(TACTILE_SIDE_RIGHT, 2, ROWS, COLS, &right));
+    for (k = 0; k < 5; k++) {
+        uint64_t t = 1000000000ull + (uint64_t)k * 33333333ull;
+        frames[0][k] = malloc(IMAGE), frames[1][k] = malloc(IMAGE);
+        CHECK_OK(tactile_synthetic_set_load(left, 0.5 * k, 0.0, 5.0, 0.0));
+        CHECK_OK(tactile_synthetic_read(left, frames[0][k], IMAGE, NULL));
+        CHECK_OK(tactile_synthetic_read(right, frames[1][k], IMAGE, NULL));
+        if (k == 0) {
+            CHECK_OK(tactile_recorder_write_frame(rec, TACTILE_SIDE_LEFT, frames[0][0], IMAGE, ROWS, COLS, t, t, 1));
+            CHECK_OK(tactile_recorder_write_frame(rec, TACTILE_SIDE_RIGHT, frames[1][0], IMAGE, ROWS, COLS, t, t, 1));
+        }
+        CHECK_OK(tactile_recorder_write_frame(rec, TACTILE_SIDE_LEFT, frames[0][k], IMAGE, ROWS, COLS, t, t + 2000000, 0));
+        CHECK_OK(tactile_recorder_write_frame(rec, TACTILE_SIDE_RIGHT, frames[1][k], IMAGE, ROWS, COLS, t, t + 2000000, 0));
+        CHECK_OK(tactile_recorder_write_state(rec, t, twist, position, NULL, force));
+    }
+    CHECK(tactile_recorder_write_frame(rec, TACTILE_SIDE_LEFT, l, IMAGE - 1, ROWS, COLS, 0, 0, 0) == TACTILE_ERR_SHAPE);
+    CHECK_OK(tactile_recorder_write_state(rec, 0, NULL, NULL, NULL, NULL));
+    CHECK_OK(tactile_recorder_close(rec));
+    CHECK(tactile_recorder_close(rec) == TACTILE_ERR_INVALID_HANDLE);
+
+    CHECK_OK(tactile_replay_open(path, 0.0, &replay));
+    CHECK_OK(tactile_replay_info(replay, &rows, &cols, &pairs, &truncated));
+    CHECK(rows == ROWS && cols == COLS && pairs == 5 && truncated == 0);
+    CHECK_OK(tactile_replay_base(replay, TACTILE_SIDE_LEFT, l, IMAGE));
+    CHECK(memcmp(l, frames[0][0], IMAGE) == 0);
+    for (k = 0; k < 5; k++) {
+        CHECK_OK(tactile_replay_read(replay, l, r, IMAGE, &li, &ri));
+        CHECK(memcmp(l, frames[0][k], IMAGE) == 0 && memcmp(r, frames[1][k], IMAGE) == 0);
+        CHECK(li.capture_ns == 1000000000ull + (uint64_t)k * 33333333ull && li.receive_ns == li.capture_ns + 2000000);
+    }
+    CHECK(tactile_replay_read(replay, l, r, IMAGE, NULL, NULL) == TACTILE_ERR_SENSOR);
+    CHECK(strstr(tactile_last_error(), "end of recording") != NULL);
+    CHECK(tactile_replay_read(replay, l, r, 7, NULL, NULL) == TACTILE_ERR_SHAPE);
+    tactile_replay_free(replay);
+    CHECK(tactile_replay_open("/nonexistent.mcap", 1.0, &replay) == TACTILE_ERR_IO && replay == NULL);
+    tactile_synthetic_free(left);
+    tactile_synthetic_free(right);
+    for (k = 0; k < 5; k++) free(frames[0][k]), free(frames[1][k]);
+    free(l), free(r);
+}
+
 int main(int argc, char **argv) {
     if (argc != 2) {
         fprintf(stderr, "usage: %s FIXTURE_DIR\n", argv[0]);
@@ -379,6 +436,7 @@ int main(int argc, char **argv) {
     test_policy();
     test_controller_step();
     test_synthetic_and_sim();
+    test_record_replay();
     if (failures) {
         fprintf(stderr, "test_capi: %d checks failed\n", failures);
         return 1;

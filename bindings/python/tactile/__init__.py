@@ -28,6 +28,7 @@ from .errors import (
 from ._native import LibraryNotFoundError
 from .perception import Camera, FrameInfo, Pipeline, Synthetic
 from .policy import Policy
+from .record import Recorder, Replay
 
 
 def version():
@@ -41,6 +42,8 @@ def version_number():
 
 
 __all__ = [
+    "Recorder",
+    "Replay",
     "Camera",
     "Command",
     "Controller",

@@ -176,6 +176,8 @@ policy_p = _opaque("tactile_policy")
 controller_p = _opaque("tactile_controller")
 synthetic_p = _opaque("tactile_synthetic")
 camera_p = _opaque("tactile_camera")
+recorder_p = _opaque("tactile_recorder")
+replay_p = _opaque("tactile_replay")
 
 P = ctypes.POINTER
 # name: (restype, argtypes), in header order.
@@ -215,6 +217,29 @@ PROTOTYPES = {
     "tactile_policy_input_shape": (c_status, [policy_p, c_uint32_p]),
     "tactile_policy_metadata": (c_status, [policy_p, ctypes.c_char_p, P(ctypes.c_char_p)]),
     "tactile_policy_infer": (c_status, [policy_p, c_float_p, ctypes.c_size_t, c_float_p]),
+    "tactile_recorder_open": (c_status, [ctypes.c_char_p, P(recorder_p)]),
+    "tactile_recorder_write_frame": (
+        c_status,
+        [recorder_p, ctypes.c_uint32, c_uint8_p, ctypes.c_size_t, ctypes.c_uint32, ctypes.c_uint32,
+         ctypes.c_uint64, ctypes.c_uint64, ctypes.c_uint32],
+    ),
+    "tactile_recorder_write_state": (
+        c_status,
+        [recorder_p, ctypes.c_uint64, P(ctypes.c_double), P(ctypes.c_double), P(ctypes.c_double),
+         P(ctypes.c_double)],
+    ),
+    "tactile_recorder_close": (c_status, [recorder_p]),
+    "tactile_replay_open": (c_status, [ctypes.c_char_p, ctypes.c_double, P(replay_p)]),
+    "tactile_replay_info": (
+        c_status,
+        [replay_p, c_uint32_p, c_uint32_p, P(ctypes.c_uint64), c_uint32_p],
+    ),
+    "tactile_replay_base": (c_status, [replay_p, ctypes.c_uint32, c_uint8_p, ctypes.c_size_t]),
+    "tactile_replay_read": (
+        c_status,
+        [replay_p, c_uint8_p, c_uint8_p, ctypes.c_size_t, P(FrameInfo), P(FrameInfo)],
+    ),
+    "tactile_replay_free": (None, [replay_p]),
     "tactile_synthetic_new": (
         c_status,
         [ctypes.c_uint32, ctypes.c_uint64, ctypes.c_uint32, ctypes.c_uint32, P(synthetic_p)],

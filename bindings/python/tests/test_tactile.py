@@ -529,3 +529,29 @@ def test_the_example_runs(repo, fixtures):
     assert "perception valid=True" in run.stdout
     assert re.search(r"tick +\d+: delta_pose .* hold=none", run.stdout)
     assert "hold=stale" in run.stdout and "commanded a stop" in run.stdout
+
+
+def test_a_python_host_records_and_replays_frames_and_state(tmp_path):
+    path = tmp_path / "host.mcap"
+    rng = np.random.default_rng(4)
+    frames = [rng.integers(0, 256, (320, 427, 3), dtype=np.uint8) for _ in range(6)]
+    with tactile.Recorder(path) as rec:
+        rec.write_frame("left", frames[0], 1000, base=True)
+        rec.write_frame("right", frames[1], 1000, base=True)
+        for k in range(3):
+            t = 10**9 + k * 33_333_333
+            rec.write_frame("left", frames[2 * k], t, t + 2_000_000)
+            rec.write_frame("right", frames[2 * k + 1], t, t + 2_000_000)
+            rec.write_state(t, twist=(0.01, 0, 0), position=(0.5, 0, 0.4), force=(1, 2, 3))
+        with pytest.raises(ValueError):
+            rec.write_state(0, twist=(1, 2))
+    with tactile.Replay(path) as replay:
+        assert (replay.image_shape, replay.pairs, replay.truncated) == ((320, 427, 3), 3, False)
+        assert np.array_equal(replay.base("left"), frames[0])
+        pairs = list(replay)
+    assert len(pairs) == 3
+    for k, (left, right, li, ri) in enumerate(pairs):
+        assert np.array_equal(left, frames[2 * k]) and np.array_equal(right, frames[2 * k + 1])
+        assert li.capture_ns == 10**9 + k * 33_333_333 and li.receive_ns == li.capture_ns + 2_000_000
+    with pytest.raises(tactile.FileError):
+        tactile.Replay(tmp_path / "missing.mcap")
