@@ -123,7 +123,7 @@ pub(crate) fn register_font() -> bool {
 const TITLE_H: u32 = 28;
 const GAP: u32 = 8;
 
-fn draw(
+pub(crate) fn draw(
     out: &Path,
     images: [&RgbImage; 2],
     sf: &[Vec<Vec<f32>>],

@@ -8,9 +8,10 @@ use plotters::prelude::*;
 use serde::Serialize;
 use tactile::embodiment::profiles::Profile;
 use tactile::eval::{Aggregate, TrialReport, TrialSpec, goals, run_trial};
+use tactile::frame::SensorId;
 use tactile::perception::{Mode, PipelineConfig, Representation};
 use tactile::policy::{OnnxOptions, OnnxPolicy};
-use tactile::record::{Recorder, RecorderOptions};
+use tactile::record::{Recorder, RecorderOptions, Recording};
 use tactile::sim::reference_policy_model;
 
 use crate::output::{print_json, print_text};
@@ -22,7 +23,8 @@ use crate::output::{print_json, print_text};
 /// Prints per trial and over trials `frechet_m`, `rmse_m`,
 /// `path_inefficiency`, `resistive_force_n`, `duration_s` and `success`.
 /// With --out, writes per trial an MCAP recording and the trajectory JSON
-/// (the input of `tactile metrics`), plus trajectories.svg, metrics.svg and
+/// (the input of `tactile metrics`) and a picture of the shear field and
+/// its HHD at the hardest push, plus trajectories.svg, metrics.svg and
 /// report.json.
 #[derive(clap::Args)]
 pub struct Args {
@@ -154,6 +156,8 @@ pub fn run(args: &Args) -> Result<()> {
             rec.finish()?;
             let traj = serde_json::to_string(&report.trajectory)?;
             std::fs::write(dir.join(format!("trial{k}.json")), traj)?;
+            draw_fields(dir, k, pipeline.mode)
+                .with_context(|| format!("drawing trial {k}'s fields"))?;
         }
         trials.push(report);
         bar.inc(1);
@@ -215,6 +219,46 @@ pub fn run(args: &Args) -> Result<()> {
         opt(a.duration_s, " s")
     );
     print_text(&text)
+}
+
+/// The shear field and its HHD at the trial's hardest push, drawn from the
+/// trial's own recording (what the fingers felt when the force peaked).
+fn draw_fields(dir: &Path, trial: usize, mode: Mode) -> Result<()> {
+    let recording = Recording::open(dir.join(format!("trial{trial}.mcap")))?;
+    let peak = recording
+        .wrenches
+        .iter()
+        .max_by(|a, b| norm(&a.value).total_cmp(&norm(&b.value)))
+        .map(|w| w.t_ns)
+        .unwrap_or(0);
+    let frames = &recording.frames;
+    let k = frames[0]
+        .iter()
+        .enumerate()
+        .min_by_key(|(_, f)| f.capture_ns.abs_diff(peak))
+        .map(|(k, _)| k)
+        .context("the trial recorded no frames")?;
+    let (Some(lb), Some(rb), Some(lc), Some(rc)) = (
+        recording.base(SensorId::Left),
+        recording.base(SensorId::Right),
+        frames[0].get(k),
+        frames[1].get(k),
+    ) else {
+        bail!("the trial recorded no pair");
+    };
+    let (sf, hhd) = crate::shear::shear(&[(&lb.image, &lc.image), (&rb.image, &rc.image)], mode)?;
+    let fonts = crate::demo::register_font();
+    crate::demo::draw(
+        &dir.join(format!("trial{trial}_fields.png")),
+        [&lc.image, &rc.image],
+        &sf,
+        &hhd,
+        fonts,
+    )
+}
+
+fn norm(v: &[f64; 3]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
 }
 
 const COLOURS: [RGBColor; 6] = [

@@ -76,6 +76,11 @@ fn eval_reports_metrics_records_trials_and_draws_them() {
         let text = std::fs::read_to_string(dir.join(svg)).unwrap();
         assert!(text.starts_with("<svg") && text.len() > 2000, "{svg}");
     }
+    let fields = std::fs::read(dir.join("trial0_fields.png")).unwrap();
+    assert!(
+        fields.starts_with(b"\x89PNG") && fields.len() > 100_000,
+        "the quiver picture"
+    );
     let table = std::fs::read_to_string(dir.join("metrics.svg")).unwrap();
     assert!(table.contains("Fréchet"));
     let _ = std::fs::remove_dir_all(&dir);
