@@ -9,7 +9,7 @@ use serde::Serialize;
 use tactile::embodiment::profiles::Profile;
 use tactile::eval::{Aggregate, TrialReport, TrialSpec, goals, run_trial};
 use tactile::frame::SensorId;
-use tactile::perception::{Mode, PipelineConfig, Representation};
+use tactile::perception::{Mode, PipelineConfig};
 use tactile::policy::{OnnxOptions, OnnxPolicy};
 use tactile::record::{Recorder, RecorderOptions, Recording};
 use tactile::sim::reference_policy_model;
@@ -73,17 +73,7 @@ fn load_policy(args: &Args, profile: &Profile) -> Result<(OnnxPolicy, PipelineCo
             let bytes =
                 std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
             let meta = tactile::policy::read_metadata_props(&bytes).unwrap_or_default();
-            let pipeline = PipelineConfig {
-                representation: match meta.get("tactile.representation").map(String::as_str) {
-                    Some("sf") => Representation::ShearField,
-                    _ => Representation::Hhd,
-                },
-                mode: match meta.get("tactile.preprocessing").map(String::as_str) {
-                    Some("fast") => Mode::Fast,
-                    _ => Mode::Compat,
-                },
-                ..PipelineConfig::default()
-            };
+            let pipeline = tactile::policy::pipeline_for_model(&meta, PipelineConfig::default());
             let name = path.display().to_string();
             Ok((
                 OnnxPolicy::from_bytes(&name, &bytes, &pipeline, &OnnxOptions::default())?,

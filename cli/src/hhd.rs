@@ -37,12 +37,7 @@ struct Output {
 }
 
 pub fn run(args: &Args) -> Result<()> {
-    let name = args.file.display().to_string();
-    let text = if args.file.as_os_str() == "-" {
-        std::io::read_to_string(std::io::stdin()).context("reading stdin")?
-    } else {
-        std::fs::read_to_string(&args.file).with_context(|| format!("cannot read {name}"))?
-    };
+    let (name, text) = crate::output::read_input(&args.file)?;
     let input: Input = serde_json::from_str(&text).with_context(|| {
         format!("{name}: expected an object with `spacing` [dy, dx] and `field` [y][x][2]")
     })?;

@@ -22,12 +22,7 @@ pub struct Args {
 }
 
 pub fn run(args: &Args) -> Result<()> {
-    let name = args.file.display().to_string();
-    let text = if args.file.as_os_str() == "-" {
-        std::io::read_to_string(std::io::stdin()).context("reading stdin")?
-    } else {
-        std::fs::read_to_string(&args.file).with_context(|| format!("cannot read {name}"))?
-    };
+    let (name, text) = crate::output::read_input(&args.file)?;
     let trajectory: Trajectory = serde_json::from_str(&text).with_context(|| {
         format!("{name}: expected t, path, start, goal, workspace {{min, max}} and force")
     })?;

@@ -20,3 +20,14 @@ pub fn print_text(text: &str) -> Result<()> {
         .context("writing to stdout")?;
     out.flush().context("writing to stdout")
 }
+
+/// The text of `path`, or of stdin for `-`, with the name to use in errors.
+pub fn read_input(path: &std::path::Path) -> Result<(String, String)> {
+    let name = path.display().to_string();
+    let text = if path.as_os_str() == "-" {
+        std::io::read_to_string(std::io::stdin()).context("reading stdin")?
+    } else {
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {name}"))?
+    };
+    Ok((name, text))
+}

@@ -10,7 +10,7 @@ use nalgebra::Vector3;
 use serde::Serialize;
 use tactile::embodiment::profiles::Profile;
 use tactile::frame::SensorId;
-use tactile::perception::{Mode, PipelineConfig, Representation};
+use tactile::perception::PipelineConfig;
 use tactile::policy::{OnnxOptions, OnnxPolicy};
 use tactile::record::{Pacing, Recorder, RecorderOptions, Recording};
 use tactile::sensor::camera::{CameraConfig, CameraSensor, CameraSource};
@@ -170,17 +170,7 @@ pub fn replay(args: &ReplayArgs) -> Result<()> {
     let bytes = std::fs::read(&args.policy)
         .with_context(|| format!("cannot read {}", args.policy.display()))?;
     let meta = tactile::policy::read_metadata_props(&bytes).unwrap_or_default();
-    let mut pipeline = PipelineConfig {
-        representation: match meta.get("tactile.representation").map(String::as_str) {
-            Some("sf") => Representation::ShearField,
-            _ => Representation::Hhd,
-        },
-        mode: match meta.get("tactile.preprocessing").map(String::as_str) {
-            Some("fast") => Mode::Fast,
-            _ => Mode::Compat,
-        },
-        ..PipelineConfig::default()
-    };
+    let mut pipeline = tactile::policy::pipeline_for_model(&meta, PipelineConfig::default());
     if let Some((rows, cols)) = recording.image_size() {
         pipeline.image_rows = rows;
         pipeline.image_cols = cols;

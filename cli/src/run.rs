@@ -6,7 +6,7 @@ use anyhow::{Context, Result, bail};
 use nalgebra::Vector3;
 use serde::Serialize;
 use tactile::embodiment::profiles::Profile;
-use tactile::perception::{Mode, PipelineConfig, Representation};
+use tactile::perception::{Mode, PipelineConfig};
 use tactile::policy::{OnnxOptions, OnnxPolicy};
 use tactile::sim::{
     Fault, GoalSeeking, Operator, RunReport, WorldConfig, reference_policy_model, run_closed_loop,
@@ -128,20 +128,7 @@ pub fn run(args: &Args) -> Result<()> {
             let bytes =
                 std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
             let meta = tactile::policy::read_metadata_props(&bytes).unwrap_or_default();
-            pipeline.representation = match meta.get("tactile.representation").map(String::as_str) {
-                Some("sf") => Representation::ShearField,
-                Some("tac") => {
-                    let grid = meta.get("tactile.grid").cloned().unwrap_or_default();
-                    let (rows, cols) = grid
-                        .split_once('x')
-                        .and_then(|(h, w)| Some((h.parse().ok()?, w.parse().ok()?)))
-                        .with_context(|| {
-                            format!("{}: tactile.grid {grid:?} is not HxW", path.display())
-                        })?;
-                    Representation::Tactile { rows, cols }
-                }
-                _ => Representation::Hhd,
-            };
+            pipeline = tactile::policy::pipeline_for_model(&meta, pipeline);
             let policy = OnnxPolicy::from_bytes(
                 &path.display().to_string(),
                 &bytes,

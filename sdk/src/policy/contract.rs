@@ -304,3 +304,83 @@ fn parse_grid(s: &str) -> Option<(usize, usize)> {
     let (h, w) = (h.parse().ok()?, w.parse().ok()?);
     (h > 0 && w > 0).then_some((h, w))
 }
+
+/// The pipeline a model asks for, from its metadata properties
+/// (`tactile.representation`, `tactile.grid`, `tactile.preprocessing`), on
+/// top of `base` (image size, parallelism). Missing or unknown values keep
+/// `base`'s: loading the model against the result then names them.
+pub fn pipeline_for_model(
+    metadata: &HashMap<String, String>,
+    base: PipelineConfig,
+) -> PipelineConfig {
+    let get = |k: &str| metadata.get(k).map(String::as_str);
+    let representation = match get("tactile.representation") {
+        Some("hhd") => Representation::Hhd,
+        Some("sf") => Representation::ShearField,
+        Some("tac") => match get("tactile.grid").and_then(parse_grid) {
+            Some((rows, cols)) => Representation::Tactile { rows, cols },
+            None => base.representation,
+        },
+        _ => base.representation,
+    };
+    let mode = get("tactile.preprocessing")
+        .and_then(|m| m.parse().ok())
+        .unwrap_or(base.mode);
+    PipelineConfig {
+        representation,
+        mode,
+        ..base
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_pipeline_follows_the_model_metadata() {
+        let meta = |pairs: &[(&str, &str)]| {
+            pairs
+                .iter()
+                .map(|(k, v)| (k.to_string(), v.to_string()))
+                .collect()
+        };
+        let base = PipelineConfig::default();
+        let p = pipeline_for_model(
+            &meta(&[
+                ("tactile.representation", "sf"),
+                ("tactile.preprocessing", "fast"),
+            ]),
+            base,
+        );
+        assert_eq!(
+            (p.representation, p.mode),
+            (Representation::ShearField, Mode::Fast)
+        );
+        let p = pipeline_for_model(
+            &meta(&[
+                ("tactile.representation", "tac"),
+                ("tactile.grid", "80x107"),
+            ]),
+            base,
+        );
+        assert_eq!(
+            p.representation,
+            Representation::Tactile {
+                rows: 80,
+                cols: 107
+            }
+        );
+        let p = pipeline_for_model(
+            &meta(&[
+                ("tactile.representation", "voxels"),
+                ("tactile.preprocessing", "gpu"),
+            ]),
+            base,
+        );
+        assert_eq!(
+            p, base,
+            "unknown values keep the base; loading then names them"
+        );
+    }
+}

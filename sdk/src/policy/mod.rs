@@ -11,7 +11,9 @@ mod model_builder;
 mod onnx;
 pub mod onnx_proto;
 
-pub use contract::{INPUT_NAME, ModelContract, ModelMetadata, OUTPUT_NAME, metadata_keys};
+pub use contract::{
+    INPUT_NAME, ModelContract, ModelMetadata, OUTPUT_NAME, metadata_keys, pipeline_for_model,
+};
 pub use model_builder::{
     ModelBuilder, SFE_MLP_HIDDEN, SFE_WIDTH, SfeMlpWeights, mlp_model, sfe_mlp_model,
 };
