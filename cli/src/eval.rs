@@ -97,13 +97,8 @@ fn load_policy(args: &Args, profile: &Profile) -> Result<(OnnxPolicy, PipelineCo
 }
 
 pub fn run(args: &Args) -> Result<()> {
-    let name = args.embodiment.strip_prefix("sim:").with_context(|| {
-        format!(
-            "--embodiment {:?}: only simulated robots here, as sim:PROFILE",
-            args.embodiment
-        )
-    })?;
-    let profile = Profile::by_name(name)?;
+    let profile = crate::run::sim_profile(&args.embodiment)?;
+    let name = profile.name;
     if profile.viscous.is_some() {
         bail!(
             "{name} is the demonstration robot; evaluate a student (panda, gantry3d, lbr_med, duaro1)"

@@ -84,14 +84,16 @@ struct Output<'a> {
     samples: Option<&'a [tactile::sim::Sample]>,
 }
 
-pub fn run(args: &Args) -> Result<()> {
-    let name = args.embodiment.strip_prefix("sim:").with_context(|| {
-        format!(
-            "--embodiment {:?}: only simulated robots here, as sim:PROFILE",
-            args.embodiment
-        )
+/// The profile of `sim:PROFILE`.
+pub(crate) fn sim_profile(spec: &str) -> Result<Profile> {
+    let name = spec.strip_prefix("sim:").with_context(|| {
+        format!("--embodiment {spec:?}: only simulated robots here, as sim:PROFILE")
     })?;
-    let profile = Profile::by_name(name)?;
+    Ok(Profile::by_name(name)?)
+}
+
+pub fn run(args: &Args) -> Result<()> {
+    let profile = sim_profile(&args.embodiment)?;
     if !(args.seconds.is_finite() && args.seconds > 0.0 && args.seconds <= 3600.0) {
         bail!("--seconds {}: must be in (0, 3600]", args.seconds);
     }
