@@ -24,11 +24,11 @@ pub(crate) struct Channel {
 }
 
 /// A message with its channel id.
-pub(crate) struct Message {
+pub(crate) struct Message<'a> {
     pub(crate) channel: u16,
     pub(crate) sequence: u32,
     pub(crate) log_time: u64,
-    pub(crate) data: Vec<u8>,
+    pub(crate) data: &'a [u8],
 }
 
 /// Why reading stopped: the end of the data, or damage at a byte offset.
@@ -80,7 +80,7 @@ impl<'a> Fields<'a> {
 /// returns the channels seen and why reading stopped.
 pub(crate) fn read(
     bytes: &[u8],
-    mut on_message: impl FnMut(&HashMap<u16, Channel>, Message) -> Result<(), String>,
+    mut on_message: impl FnMut(&HashMap<u16, Channel>, Message<'_>) -> Result<(), String>,
 ) -> Result<(HashMap<u16, Channel>, Stop), String> {
     if bytes.get(..8) != Some(&MAGIC[..]) {
         return Err("not an MCAP file (no magic)".into());
@@ -177,7 +177,7 @@ fn records_in(
     data: &[u8],
     schemas: &mut HashMap<u16, String>,
     channels: &mut HashMap<u16, Channel>,
-    on_message: &mut impl FnMut(&HashMap<u16, Channel>, Message) -> Result<(), String>,
+    on_message: &mut impl FnMut(&HashMap<u16, Channel>, Message<'_>) -> Result<(), String>,
 ) -> Result<(), String> {
     let mut f = Fields::new(data);
     let mut list = Vec::new();
@@ -197,7 +197,7 @@ fn apply(
     records: &[(u8, &[u8])],
     schemas: &mut HashMap<u16, String>,
     channels: &mut HashMap<u16, Channel>,
-    on_message: &mut impl FnMut(&HashMap<u16, Channel>, Message) -> Result<(), String>,
+    on_message: &mut impl FnMut(&HashMap<u16, Channel>, Message<'_>) -> Result<(), String>,
 ) -> Result<(), String> {
     for &(op, body) in records {
         let mut f = Fields::new(body);
@@ -227,7 +227,7 @@ fn apply(
                 let sequence = f.u32().ok_or("short message")?;
                 let log_time = f.u64().ok_or("short message")?;
                 let _publish = f.u64().ok_or("short message")?;
-                let data = f.rest().to_vec();
+                let data = f.rest();
                 if !channels.contains_key(&channel) {
                     return Err(format!("message on unknown channel {channel}"));
                 }

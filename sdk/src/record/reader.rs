@@ -156,7 +156,7 @@ impl Recording {
     fn add(
         &mut self,
         channels: &HashMap<u16, super::mcap_read::Channel>,
-        message: &super::mcap_read::Message,
+        message: &super::mcap_read::Message<'_>,
         name: &str,
     ) -> Result<()> {
         let decode = |reason: String| Error::Decode {
@@ -177,7 +177,7 @@ impl Recording {
                 )))
             }
         };
-        let data = &message.data[..];
+        let data = message.data;
         let wrap = |e: Error| decode(format!("{topic} message {}: {e}", message.sequence));
         if let Some(side) = SensorId::BOTH
             .into_iter()

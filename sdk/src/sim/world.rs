@@ -254,13 +254,8 @@ impl World {
     /// into `pair` (the frames' timestamps are the sensors' own clock).
     pub fn read_frames(&mut self, pair: &mut FramePair) -> Result<()> {
         use crate::sensor::TactileSensor;
-        let state = self.robot.state()?;
-        // What reaches the fingers: the human's force less what the
-        // object's inertia takes, in the tool frame.
-        let accel = self.acceleration;
-        let at_fingers = self.human_force - accel * self.config.object_mass_kg;
         let wrench = Wrench {
-            force: state.tool_to_base.inverse() * at_fingers,
+            force: self.finger_force_tool()?,
             torque: Vector3::zeros(),
         };
         apply_wrench(
@@ -279,8 +274,13 @@ impl World {
     /// object's inertia takes), tool frame, N.
     pub fn finger_force_tool(&mut self) -> Result<Vector3<f64>> {
         let state = self.robot.state()?;
-        let at_fingers = self.human_force - self.acceleration * self.config.object_mass_kg;
-        Ok(state.tool_to_base.inverse() * at_fingers)
+        Ok(state.tool_to_base.inverse() * self.finger_force_base())
+    }
+
+    /// The same in the base frame: the human's force less what the object's
+    /// inertia takes.
+    fn finger_force_base(&self) -> Vector3<f64> {
+        self.human_force - self.acceleration * self.config.object_mass_kg
     }
 
     /// The human's force on the object now, base frame, N.
@@ -300,8 +300,7 @@ impl World {
         self.human_force =
             self.operator
                 .force(dt, &state.position, &state.velocity, &state.tool_to_base);
-        let at_fingers = self.human_force - self.acceleration * self.config.object_mass_kg;
-        self.robot.step(dt, &at_fingers);
+        self.robot.step(dt, &self.finger_force_base());
         let v = self.robot.state()?.velocity;
         // The object sits between a compliant gel and a compliant hand: the
         // inertial force it passes on is the robot's acceleration smoothed
