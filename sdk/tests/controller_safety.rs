@@ -193,3 +193,36 @@ fn bad_shaping_configurations_are_refused() {
         assert!(VelocityShaper::new(bad, &robot).is_err(), "{bad:?}");
     }
 }
+
+/// A stop from an oblique speed at the gantry's 20 Hz lands on an exact
+/// zero (the tracker used to leave 1e-19 m/s of rounding residue for ever,
+/// so "stopped" never became true).
+#[test]
+fn a_ramp_to_zero_ends_at_exactly_zero() {
+    let limits = Limits {
+        max_speed: 0.2,
+        max_accel: 1.5,
+        max_jerk: 300.0,
+    };
+    let ws = WorkspaceBox {
+        min: [-1.0; 3],
+        max: [1.0; 3],
+    };
+    let mut shaper = VelocityShaper::new(ShapingConfig::default(), &limits).unwrap();
+    let p = Vector3::zeros();
+    for _ in 0..40 {
+        shaper.step(Some(Vector3::new(-0.005, -0.0002, 0.079)), 0.05, &p, &ws);
+    }
+    let mut stopped_after = None;
+    for k in 0..20 {
+        if shaper.step(None, 0.05, &p, &ws) == Vector3::zeros() {
+            stopped_after = Some(k);
+            break;
+        }
+    }
+    assert!(
+        stopped_after.is_some_and(|k| k <= 4),
+        "not an exact zero within 4 ticks: {:?}",
+        shaper.velocity()
+    );
+}

@@ -13,6 +13,9 @@ use nalgebra::Vector3;
 use crate::embodiment::{Limits, WorkspaceBox};
 use crate::error::{Error, Result};
 
+/// Below this distance from its goal the tracked velocity lands on it, m/s.
+const SNAP_MPS: f64 = 1e-9;
+
 /// Settings of the shaper.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct ShapingConfig {
@@ -228,6 +231,12 @@ impl VelocityShaper {
         let mut v = self.velocity + a * dt;
         if v.norm() > limits.max_speed {
             v *= limits.max_speed / v.norm();
+        }
+        // The easing converges geometrically and would leave rounding
+        // residue (1e-19 m/s and below) for ever: land on the goal once
+        // within a nanometre per second, so a stop is an exact zero.
+        if (goal - v).norm() < SNAP_MPS {
+            v = goal;
         }
         v
     }
