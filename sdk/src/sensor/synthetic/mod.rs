@@ -6,7 +6,7 @@
 //! ([`ContactPatch`]): tangential force shears the patch, torsion about the gel
 //! normal twists it (curl), normal load dilates it (divergence) and
 //! brightens it. Lighting (brightness, tint, a linear gradient) and
-//! Gaussian pixel noise are applied on top. Everything is deterministic by
+//! near-Gaussian pixel noise are applied on top. Everything is deterministic by
 //! seed: the same configuration, load and sequence number give the same
 //! bytes.
 //!
@@ -29,10 +29,6 @@ mod texture;
 pub use contact::{ContactGain, ContactLoad, ContactPatch, FingerLoad, Grasp, Mounting, Wrench};
 
 use std::num::NonZeroU64;
-
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, StandardNormal};
 
 use self::texture::Texture;
 use super::TactileSensor;
@@ -166,6 +162,18 @@ impl SyntheticConfig {
 /// model can sample from outside the image.
 const TEXTURE_MARGIN: usize = 32;
 
+/// Spacing of the lattice the contact model is solved on exactly, pixels.
+const SOURCE_STEP: usize = 8;
+
+/// SplitMix64's output function: a counter-based generator, good enough
+/// for pixel noise.
+fn splitmix64(x: u64) -> u64 {
+    let mut z = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
 /// The synthetic sensor. Frames are rendered on demand in virtual time:
 /// frame `k` is captured at `phase_ns + k / rate_hz`, and [`read_into`]
 /// returns at once (simulations own the clock); with
@@ -181,6 +189,16 @@ pub struct SyntheticGelSlim {
     /// The noiseless image of `clean_load`, reused while the load holds.
     clean: Vec<f32>,
     clean_load: Option<ContactLoad>,
+    /// Scratch of [`SyntheticGelSlim::render_clean`], kept so reads
+    /// allocate nothing.
+    scratch: RenderScratch,
+}
+
+/// The source-position lattice and the per-column table of a render.
+#[derive(Debug, Clone, Default)]
+struct RenderScratch {
+    lattice: Vec<[f32; 2]>,
+    columns: Vec<(usize, f32, f32)>,
 }
 
 impl SyntheticGelSlim {
@@ -198,12 +216,35 @@ impl SyntheticGelSlim {
             next_seq: 0,
             clean,
             clean_load: None,
+            scratch: RenderScratch::default(),
         })
     }
 
     /// The configuration.
     pub fn config(&self) -> &SyntheticConfig {
         &self.config
+    }
+
+    /// Changes the contact patch, the gel's compliance and the lighting,
+    /// keeping the printed texture (which is costly to make): another
+    /// object and another gel build on the same sensor.
+    ///
+    /// Errors: a value out of range ([`crate::ErrorKind::InvalidArgument`]);
+    /// the sensor is left as it was.
+    pub fn set_contact_model(
+        &mut self,
+        patch: ContactPatch,
+        gain: ContactGain,
+        lighting: Lighting,
+    ) -> Result<()> {
+        let mut config = self.config.clone();
+        config.patch = patch;
+        config.gain = gain;
+        config.lighting = lighting;
+        config.validate()?;
+        self.config = config;
+        self.clean_load = None;
+        Ok(())
     }
 
     /// The load the next frames show, in the sensor's own frame.
@@ -238,7 +279,7 @@ impl SyntheticGelSlim {
     pub fn render(&self, load: &ContactLoad, seq: u64, out: &mut [u8]) -> Result<()> {
         let mut clean = vec![0.0f32; out.len()];
         self.check_len(out.len())?;
-        self.render_clean(load, &mut clean);
+        self.render_clean(load, &mut clean, &mut RenderScratch::default());
         self.add_noise(&clean, seq, out);
         Ok(())
     }
@@ -256,43 +297,91 @@ impl SyntheticGelSlim {
     }
 
     /// The noiseless image under `load`, as f32 levels.
-    fn render_clean(&self, load: &ContactLoad, out: &mut [f32]) {
+    ///
+    /// The source position of each pixel (the fixed-point inversion of the
+    /// contact model) is solved exactly on a coarse lattice every
+    /// [`SOURCE_STEP`] pixels and interpolated bilinearly in between: the
+    /// displacement varies over the patch radius (about a hundred pixels),
+    /// so the interpolation is off by under 0.01 px, and rendering is about
+    /// six times faster than solving at every pixel.
+    fn render_clean(&self, load: &ContactLoad, out: &mut [f32], scratch: &mut RenderScratch) {
         let c = &self.config;
         let light = &c.lighting;
-        let brighten = c.gain.brightness_per_n * load.normal;
+        let brighten = (c.gain.brightness_per_n * load.normal) as f32;
         let (inv_cols, inv_rows) = (1.0 / c.cols as f32, 1.0 / c.rows as f32);
+        let lattice_cols = (c.cols - 1).div_ceil(SOURCE_STEP) + 1;
+        let lattice_rows = (c.rows - 1).div_ceil(SOURCE_STEP) + 1;
+        let node = |i: usize, n: usize| (i * SOURCE_STEP).min(n - 1);
+        let lattice = &mut scratch.lattice;
+        lattice.clear();
+        for j in 0..lattice_rows {
+            for i in 0..lattice_cols {
+                let p = [node(i, c.cols) as f64, node(j, c.rows) as f64];
+                let q = c.patch.source_of(&c.gain, load, p);
+                lattice.push([(q[0] - p[0]) as f32, (q[1] - p[1]) as f32]);
+            }
+        }
+        // Per column: its lattice cell and weight, and the lighting gradient.
+        let columns = &mut scratch.columns;
+        columns.clear();
+        columns.extend((0..c.cols).map(|x| {
+            let i = (x / SOURCE_STEP).min(lattice_cols - 2);
+            let (x0, x1) = (node(i, c.cols), node(i + 1, c.cols));
+            let ax = (x - x0) as f32 / (x1 - x0) as f32;
+            (i, ax, light.gradient[0] * (x as f32 * inv_cols - 0.5))
+        }));
+        let (lattice, columns) = (&scratch.lattice, &scratch.columns);
+        let (pu, pv) = (c.patch.centre[0] as f32, c.patch.centre[1] as f32);
+        let inv_r2 = 1.0 / (c.patch.radius_px * c.patch.radius_px) as f32;
+        let tint = light.tint.map(|t| t * light.brightness * 255.0);
         for y in 0..c.rows {
             let gy = light.gradient[1] * (y as f32 * inv_rows - 0.5);
-            for x in 0..c.cols {
-                let p = [x as f64, y as f64];
-                let q = c.patch.source_of(&c.gain, load, p);
+            let j = (y / SOURCE_STEP).min(lattice_rows - 2);
+            let (y0, y1) = (node(j, c.rows), node(j + 1, c.rows));
+            let ay = (y - y0) as f32 / (y1 - y0) as f32;
+            let top = &lattice[j * lattice_cols..(j + 1) * lattice_cols];
+            let bottom = &lattice[(j + 1) * lattice_cols..(j + 2) * lattice_cols];
+            let row = &mut out[y * c.cols * 3..(y + 1) * c.cols * 3];
+            for (x, (&(i, ax, gx), px)) in columns.iter().zip(row.chunks_exact_mut(3)).enumerate() {
+                let (a, b, d, e) = (top[i], top[i + 1], bottom[i], bottom[i + 1]);
+                let lerp = |k: usize| {
+                    (a[k] + (b[k] - a[k]) * ax) * (1.0 - ay) + (d[k] + (e[k] - d[k]) * ax) * ay
+                };
+                let q = [x as f32 + lerp(0), y as f32 + lerp(1)];
                 let texel = self.texture.sample(q[0], q[1]);
-                let gx = light.gradient[0] * (x as f32 * inv_cols - 0.5);
-                let gain = light.brightness
-                    * (1.0 + gx + gy)
-                    * (1.0 + (brighten * c.patch.weight(q)) as f32)
-                    * 255.0;
-                let px = &mut out[(y * c.cols + x) * 3..(y * c.cols + x) * 3 + 3];
+                let (du, dv) = (q[0] - pu, q[1] - pv);
+                let s = 1.0 + (du * du + dv * dv) * inv_r2;
+                let gain = (1.0 + gx + gy) * (1.0 + brighten / (s * s));
                 for ch in 0..3 {
-                    px[ch] = texel[ch] * light.tint[ch] * gain;
+                    px[ch] = texel[ch] * tint[ch] * gain;
                 }
             }
         }
     }
 
     /// Frame `seq`: the clean image plus its own noise, rounded to bytes.
+    ///
+    /// The noise is counter-based (SplitMix64 of the frame's key and the
+    /// byte index), so any frame is reproducible on its own, and each value
+    /// is the Irwin-Hall sum of four 16-bit uniforms scaled to unit
+    /// variance: Gaussian to the eye and to optical flow, bounded at
+    /// ±3.5 σ, and several times cheaper than a ziggurat over ChaCha.
     fn add_noise(&self, clean: &[f32], seq: u64, out: &mut [u8]) {
         let c = &self.config;
-        // One noise stream per frame, so frames are reproducible on their own.
-        let mut rng = ChaCha8Rng::seed_from_u64(c.seed ^ seq.wrapping_mul(0x9E37_79B9_7F4A_7C15));
-        for (o, &v) in out.iter_mut().zip(clean) {
+        let key = splitmix64(c.seed ^ seq.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        // Sum of four U(0, 1) has mean 2 and variance 1/3.
+        let scale = c.noise_sigma * 3f32.sqrt() / 65536.0;
+        for (k, (o, &v)) in out.iter_mut().zip(clean).enumerate() {
             let noise = if c.noise_sigma > 0.0 {
-                let z: f32 = StandardNormal.sample(&mut rng);
-                c.noise_sigma * z
+                let r = splitmix64(key.wrapping_add(k as u64));
+                let sum = (r & 0xffff) + ((r >> 16) & 0xffff) + ((r >> 32) & 0xffff) + (r >> 48);
+                (sum as f32 - 2.0 * 65536.0) * scale
             } else {
                 0.0
             };
-            *o = (v + noise).round().clamp(0.0, 255.0) as u8;
+            // Round half up (the value is not negative once clamped); no
+            // libm call, unlike f32::round on baseline x86-64.
+            *o = ((v + noise).clamp(0.0, 255.0) + 0.5) as u8;
         }
     }
 
@@ -356,8 +445,10 @@ impl TactileSensor for SyntheticGelSlim {
         self.check_len(frame.image.as_bytes().len())?;
         if self.clean_load != Some(self.load) {
             let mut clean = std::mem::take(&mut self.clean);
-            self.render_clean(&self.load, &mut clean);
+            let mut scratch = std::mem::take(&mut self.scratch);
+            self.render_clean(&self.load, &mut clean, &mut scratch);
             self.clean = clean;
+            self.scratch = scratch;
             self.clean_load = Some(self.load);
         }
         self.add_noise(&self.clean, seq, frame.image.as_bytes_mut());

@@ -66,14 +66,14 @@ impl Texture {
     /// Bilinear sample at image position `(u, v)` (may be outside the image
     /// by up to the margin; clamped beyond).
     #[inline]
-    pub(super) fn sample(&self, u: f64, v: f64) -> [f32; 3] {
+    pub(super) fn sample(&self, u: f32, v: f32) -> [f32; 3] {
         let w = self.cols + 2 * self.margin;
         let h = self.rows + 2 * self.margin;
-        let m = self.margin as f64;
-        let x = (u + m).clamp(0.0, (w - 2) as f64);
-        let y = (v + m).clamp(0.0, (h - 2) as f64);
+        let m = self.margin as f32;
+        let x = (u + m).clamp(0.0, (w - 2) as f32);
+        let y = (v + m).clamp(0.0, (h - 2) as f32);
         let (xi, yi) = (x as usize, y as usize);
-        let (ax, ay) = ((x - xi as f64) as f32, (y - yi as f64) as f32);
+        let (ax, ay) = (x - xi as f32, y - yi as f32);
         let at = |yy: usize, xx: usize| (yy * w + xx) * 3;
         let (p, q, r, s) = (
             at(yi, xi),
