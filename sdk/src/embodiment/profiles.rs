@@ -15,7 +15,7 @@ use nalgebra::{Rotation3, Vector3};
 
 use super::{CommandKind, Limits, WorkspaceBox};
 use crate::error::{Error, Result};
-use crate::sensor::synthetic::Grasp;
+use crate::sensor::synthetic::{Grasp, Lighting};
 
 /// The viscous law of the demonstration robot: `m a = f − B v`.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -48,6 +48,11 @@ pub struct Profile {
     /// In-plane turn of each sensor (left, right) against the reference
     /// gripper's mounting, rad: how the fingers are fitted on this robot.
     pub sensor_turn_rad: [f64; 2],
+    /// Displacement per newton of this robot's gels against the reference
+    /// gel (gels are cast by hand; their stiffness varies between builds).
+    pub sensor_gain: f64,
+    /// How this robot's sensors light their gels.
+    pub lighting: Lighting,
     /// How hard the gripper holds the object.
     pub grasp: Grasp,
     /// The viscous law, for the demonstration robot only.
@@ -90,6 +95,12 @@ impl Profile {
                 workspace: WorkspaceBox::centred([0.45, 0.0, 0.35], [0.50, 0.60, 0.40]),
                 tool_to_base: tool_down(0.0),
                 sensor_turn_rad: [0.0, 0.0],
+                sensor_gain: 1.10,
+                lighting: Lighting {
+                    brightness: 1.08,
+                    tint: [1.0, 0.97, 0.92],
+                    gradient: [0.06, -0.1],
+                },
                 grasp: Grasp {
                     grip_force_n: 20.0,
                     finger_separation_m: 0.04,
@@ -99,7 +110,8 @@ impl Profile {
                         (1.7 m/s, 13 m/s^2, 6500 m/s^3); set-points streamed at 100 Hz through a \
                         position interface (the lab's ROS set-up, not the 1 kHz FCI loop); 10 ms \
                         transport, 30 ms tracking constant of a stiff joint impedance. Box: the \
-                        front of its 855 mm reach at table height. Franka Hand, 20 N grip (of 70 N).",
+                        front of its 855 mm reach at table height. Franka Hand, 20 N grip (of 70 N). Its gels are 10 % softer \
+                        than the demonstration robot's and lit brighter.",
             },
             "gantry3d" => Profile {
                 name: "gantry3d",
@@ -115,6 +127,12 @@ impl Profile {
                 workspace: WorkspaceBox::centred([0.11, 0.11, 0.10], [0.20, 0.20, 0.15]),
                 tool_to_base: tool_down(FRAC_PI_2),
                 sensor_turn_rad: [0.0, 0.0],
+                sensor_gain: 0.85,
+                lighting: Lighting {
+                    brightness: 0.85,
+                    tint: [0.95, 0.95, 1.0],
+                    gradient: [0.15, 0.0],
+                },
                 grasp: Grasp {
                     grip_force_n: 12.0,
                     finger_separation_m: 0.04,
@@ -123,7 +141,8 @@ impl Profile {
                 notes: "3D printer frame (220 mm bed class) driven by G-code: short G1 moves at \
                         20 Hz; 50 ms of planner buffer; stepper travel 200 mm/s and 1.5 m/s^2 \
                         (common firmware travel settings); the gripper is mounted turned 90 deg \
-                        about z, so tool x is base y. Hobby servo gripper, 12 N.",
+                        about z, so tool x is base y. Hobby servo gripper, 12 N. Stiffer gels (0.85) \
+                        and dimmer, bluer lighting.",
             },
             "lbr_med" => Profile {
                 name: "lbr_med",
@@ -139,6 +158,12 @@ impl Profile {
                 workspace: WorkspaceBox::centred([0.55, 0.0, 0.40], [0.50, 0.50, 0.40]),
                 tool_to_base: tool_down(PI),
                 sensor_turn_rad: [0.0, 0.0],
+                sensor_gain: 0.95,
+                lighting: Lighting {
+                    brightness: 0.95,
+                    tint: [1.0, 0.95, 0.9],
+                    gradient: [0.08, -0.08],
+                },
                 grasp: Grasp {
                     grip_force_n: 20.0,
                     finger_separation_m: 0.04,
@@ -147,7 +172,8 @@ impl Profile {
                 notes: "KUKA LBR Med 7 R800 in position mode over FRI at 100 Hz (FRI allows 1-5 ms; \
                         100 Hz matches the policy's rate); 5 ms transport, 20 ms tracking; TCP \
                         limits set conservatively for a medical arm near people (0.5 m/s, 5 m/s^2). \
-                        Tool turned 180 deg about z, so tool x is base -x.",
+                        Tool turned 180 deg about z, so tool x is base -x. The same arm as the \
+                        demonstration robot but other fingers: gels 0.95, lighting 0.95.",
             },
             "duaro1" => Profile {
                 name: "duaro1",
@@ -163,6 +189,12 @@ impl Profile {
                 workspace: WorkspaceBox::centred([0.40, 0.0, 0.20], [0.40, 0.50, 0.15]),
                 tool_to_base: tool_down(-FRAC_PI_2),
                 sensor_turn_rad: [0.1, -0.1],
+                sensor_gain: 0.90,
+                lighting: Lighting {
+                    brightness: 1.05,
+                    tint: [0.98, 1.0, 0.95],
+                    gradient: [-0.1, 0.1],
+                },
                 grasp: Grasp {
                     grip_force_n: 15.0,
                     finger_separation_m: 0.04,
@@ -171,7 +203,8 @@ impl Profile {
                 notes: "Kawasaki duAro1 (dual-arm SCARA) through its controller's socket interface \
                         at 50 Hz with 30 ms latency; 250 mm/s is the collaborative speed of \
                         ISO/TS 15066 practice; the SCARA's 150 mm z stroke bounds the box. Sensors \
-                        fitted 0.1 rad off the reference mounting, tool x is base -y.",
+                        fitted 0.1 rad off the reference mounting, tool x is base -y; gels 0.9, \
+                        lighting with the gradient reversed.",
             },
             "lbr_med_viscous" => Profile {
                 name: "lbr_med_viscous",
@@ -187,6 +220,8 @@ impl Profile {
                 workspace: WorkspaceBox::centred([0.55, 0.0, 0.40], [0.60, 0.60, 0.50]),
                 tool_to_base: tool_down(PI),
                 sensor_turn_rad: [0.0, 0.0],
+                sensor_gain: 1.0,
+                lighting: Lighting::default(),
                 grasp: Grasp {
                     grip_force_n: 20.0,
                     finger_separation_m: 0.04,

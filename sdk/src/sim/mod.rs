@@ -9,12 +9,14 @@
 //! sensor's mounting, so the policy sees what a real GelSlim would.
 
 mod demo;
+mod object;
 mod operator;
 mod reference_policy;
 mod world;
 
 pub use demo::{DemoReport, record_demonstration};
-pub use operator::{GoalSeeking, Operator};
+pub use object::GraspedObject;
+pub use operator::{GoalSeeking, Operator, Tour};
 pub use reference_policy::reference_policy_model;
 pub use world::{
     Fault, FaultKind, FaultReport, RunReport, Sample, World, WorldConfig, run_closed_loop,

@@ -3,9 +3,11 @@
 use std::collections::VecDeque;
 
 use nalgebra::{Rotation3, Vector3};
-use rand::SeedableRng;
+use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
+
+use crate::embodiment::WorkspaceBox;
 
 /// How the operator pushes.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -17,6 +19,69 @@ pub enum Operator {
     },
     /// A person guiding the object to a goal.
     Goal(GoalSeeking),
+    /// A person guiding the object from one random point to the next
+    /// across a region, at changing effort, with pauses: demonstrations.
+    Tour(Tour),
+}
+
+/// A demonstrator touring a region: goal-seeking towards a random waypoint
+/// with a random force limit per leg (so speeds span a wide range), a
+/// new waypoint once within reach (or after `leg_timeout_s`), and now and
+/// then a pause with the hand relaxed (the near-zero velocities the paper
+/// filters out).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tour {
+    /// Where waypoints are drawn, base frame.
+    pub region: WorkspaceBox,
+    /// Seed of the waypoints, efforts and pauses.
+    pub seed: u64,
+    /// Range of the per-leg force limit, N.
+    pub force_range_n: [f64; 2],
+    /// Push per metre of remaining distance, N/m.
+    pub stiffness_n_per_m: f64,
+    /// Holding back per m/s of speed, N·s/m.
+    pub damping_n_s_per_m: f64,
+    /// Reaction time, s.
+    pub reaction_delay_s: f64,
+    /// Standard deviation of the hand's wander, N.
+    pub noise_n: f64,
+    /// A waypoint counts as reached this close, m.
+    pub reach_radius_m: f64,
+    /// Longest leg, s.
+    pub leg_timeout_s: f64,
+    /// Chance of a pause after each leg.
+    pub pause_probability: f64,
+    /// Length of a pause, s.
+    pub pause_s: f64,
+}
+
+impl Tour {
+    /// A demonstrator in `region`: legs at 2–12 N, 120 N/m, 10 N·s/m,
+    /// 150 ms reaction, 0.5 N of wander, 3 cm reach, 4 s legs, a 0.6 s
+    /// pause after one leg in four.
+    pub fn across(region: WorkspaceBox, seed: u64) -> Self {
+        Tour {
+            region,
+            seed,
+            force_range_n: [2.0, 12.0],
+            stiffness_n_per_m: 120.0,
+            damping_n_s_per_m: 10.0,
+            reaction_delay_s: 0.15,
+            noise_n: 0.5,
+            reach_radius_m: 0.03,
+            leg_timeout_s: 4.0,
+            pause_probability: 0.25,
+            pause_s: 0.6,
+        }
+    }
+}
+
+/// Where a tour is.
+struct TourState {
+    waypoint: Vector3<f64>,
+    max_force_n: f64,
+    leg_left_s: f64,
+    pause_left_s: f64,
 }
 
 /// A person guiding towards a goal: a spring-damper on what they saw a
@@ -65,21 +130,61 @@ pub(super) struct OperatorState {
     wander: Vector3<f64>,
     rng: ChaCha8Rng,
     released: bool,
+    tour: Option<TourState>,
+}
+
+/// `f` with its norm capped at `max`.
+fn clamp_norm(f: Vector3<f64>, max: f64) -> Vector3<f64> {
+    if f.norm() > max {
+        f * (max / f.norm())
+    } else {
+        f
+    }
 }
 
 impl OperatorState {
+    /// Advances the hand's low-passed Gaussian wander (Ornstein-Uhlenbeck,
+    /// 0.2 s) by `dt`.
+    fn step_wander(&mut self, dt: f64, sigma_n: f64) {
+        let tau = 0.2;
+        let k = (dt / tau).min(1.0);
+        let gain = sigma_n * (2.0 * k).sqrt();
+        let mut normal = || -> f64 { StandardNormal.sample(&mut self.rng) };
+        self.wander = self.wander * (1.0 - k) + Vector3::new(normal(), normal(), normal()) * gain;
+    }
+
     pub(super) fn new(operator: Operator, dt: f64, seed: u64) -> Self {
         let delay_steps = match operator {
             Operator::Goal(g) => (g.reaction_delay_s / dt).round().max(0.0) as usize,
+            Operator::Tour(t) => (t.reaction_delay_s / dt).round().max(0.0) as usize,
             Operator::Push { .. } => 0,
         };
-        OperatorState {
+        let mut state = OperatorState {
             operator,
             seen: VecDeque::with_capacity(delay_steps + 1),
             delay_steps,
             wander: Vector3::zeros(),
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0x0b5e_55ed),
             released: false,
+            tour: None,
+        };
+        if let Operator::Tour(t) = operator {
+            state.rng = ChaCha8Rng::seed_from_u64(t.seed ^ 0x70a2);
+            state.tour = Some(state.next_leg(&t));
+        }
+        state
+    }
+
+    /// A new waypoint and effort.
+    fn next_leg(&mut self, t: &Tour) -> TourState {
+        let r = &t.region;
+        let waypoint = Vector3::from_fn(|i, _| self.rng.random_range(r.min[i]..=r.max[i]));
+        let [lo, hi] = t.force_range_n;
+        TourState {
+            waypoint,
+            max_force_n: self.rng.random_range(lo..=hi.max(lo)),
+            leg_left_s: t.leg_timeout_s,
+            pause_left_s: 0.0,
         }
     }
 
@@ -95,14 +200,14 @@ impl OperatorState {
         velocity: &Vector3<f64>,
         tool_to_base: &Rotation3<f64>,
     ) -> Vector3<f64> {
+        if self.seen.len() == self.delay_steps + 1 {
+            self.seen.pop_front();
+        }
+        self.seen.push_back((*position, *velocity));
+        let (p, v) = self.seen.front().copied().unwrap_or((*position, *velocity));
         match self.operator {
             Operator::Push { force_tool } => tool_to_base * force_tool,
             Operator::Goal(g) => {
-                if self.seen.len() == self.delay_steps + 1 {
-                    self.seen.pop_front();
-                }
-                self.seen.push_back((*position, *velocity));
-                let (p, v) = self.seen.front().copied().unwrap_or((*position, *velocity));
                 let to_goal = g.goal - p;
                 if to_goal.norm() < g.release_radius_m {
                     self.released = true;
@@ -110,17 +215,35 @@ impl OperatorState {
                 if self.released {
                     return Vector3::zeros();
                 }
-                // Low-passed Gaussian wander (Ornstein-Uhlenbeck, 0.2 s).
-                let tau = 0.2;
-                let k = (dt / tau).min(1.0);
-                let gain = g.noise_n * (2.0 * k).sqrt();
-                let mut normal = || -> f64 { StandardNormal.sample(&mut self.rng) };
-                self.wander =
-                    self.wander * (1.0 - k) + Vector3::new(normal(), normal(), normal()) * gain;
-                let mut f = to_goal * g.stiffness_n_per_m - v * g.damping_n_s_per_m + self.wander;
-                if f.norm() > g.max_force_n {
-                    f *= g.max_force_n / f.norm();
+                self.step_wander(dt, g.noise_n);
+                let f = to_goal * g.stiffness_n_per_m - v * g.damping_n_s_per_m + self.wander;
+                clamp_norm(f, g.max_force_n)
+            }
+            Operator::Tour(t) => {
+                let Some(mut leg) = self.tour.take() else {
+                    return Vector3::zeros();
+                };
+                if leg.pause_left_s > 0.0 {
+                    leg.pause_left_s -= dt;
+                    if leg.pause_left_s <= 0.0 {
+                        leg = self.next_leg(&t);
+                    }
+                    self.tour = Some(leg);
+                    return Vector3::zeros();
                 }
+                leg.leg_left_s -= dt;
+                if (leg.waypoint - p).norm() < t.reach_radius_m || leg.leg_left_s <= 0.0 {
+                    if self.rng.random_bool(t.pause_probability.clamp(0.0, 1.0)) {
+                        leg.pause_left_s = t.pause_s;
+                    } else {
+                        leg = self.next_leg(&t);
+                    }
+                }
+                self.step_wander(dt, t.noise_n);
+                let f = (leg.waypoint - p) * t.stiffness_n_per_m - v * t.damping_n_s_per_m
+                    + self.wander;
+                let f = clamp_norm(f, leg.max_force_n);
+                self.tour = Some(leg);
                 f
             }
         }

@@ -3,6 +3,7 @@
 use nalgebra::Vector3;
 use serde::Serialize;
 
+use super::object::GraspedObject;
 use super::operator::{Operator, OperatorState};
 use crate::controller::{Hold, ShapingConfig, TactileCompliance};
 use crate::embodiment::Embodiment;
@@ -13,7 +14,7 @@ use crate::frame::{Frame, SensorId};
 use crate::perception::PipelineConfig;
 use crate::policy::Policy;
 use crate::sensor::FramePair;
-use crate::sensor::synthetic::{Mounting, SyntheticConfig, SyntheticGelSlim, Wrench, apply_wrench};
+use crate::sensor::synthetic::{Mounting, SyntheticConfig, SyntheticGelSlim, Wrench};
 
 /// Time constant of the gel-object-hand coupling, s.
 const OBJECT_COUPLING_TAU_S: f64 = 0.03;
@@ -61,8 +62,8 @@ pub struct WorldConfig {
     pub profile: Profile,
     /// Who pushes, and how.
     pub operator: Operator,
-    /// Mass of the grasped object, kg.
-    pub object_mass_kg: f64,
+    /// The grasped object.
+    pub object: GraspedObject,
     /// Seed of the sensors' textures and noise and the operator's wander.
     pub seed: u64,
     /// Camera rate, Hz.
@@ -80,13 +81,13 @@ pub struct WorldConfig {
 }
 
 impl WorldConfig {
-    /// Defaults for `profile` pushed by `operator`: a 0.3 kg object, 30 Hz
-    /// cameras, 1 ms physics.
+    /// Defaults for `profile` pushed by `operator`: the default object
+    /// (0.3 kg, central), 30 Hz cameras, 1 ms physics.
     pub fn new(profile: Profile, operator: Operator, pipeline: PipelineConfig) -> Self {
         WorldConfig {
             profile,
             operator,
-            object_mass_kg: 0.3,
+            object: GraspedObject::default(),
             seed: 1,
             camera_hz: 30.0,
             physics_dt_s: 0.001,
@@ -192,12 +193,7 @@ impl World {
                 format!("{} (need 0 < dt <= 0.01 s)", config.physics_dt_s),
             ));
         }
-        if !(config.object_mass_kg.is_finite() && config.object_mass_kg >= 0.0) {
-            return Err(Error::invalid(
-                "object mass",
-                format!("{} kg", config.object_mass_kg),
-            ));
-        }
+        config.object.validate()?;
         let robot = SimEmbodiment::new(config.profile.clone(), config.start)?;
         let sensor = |id: SensorId, seed: u64, turn: f64| -> Result<SyntheticGelSlim> {
             let mut c = SyntheticConfig::with_size(
@@ -208,6 +204,12 @@ impl World {
             );
             c.rate_hz = config.camera_hz;
             c.mounting = Mounting::for_side(id).rotated_in_plane(turn);
+            c.patch = config.object.patch(&c.patch);
+            let gain = config.profile.sensor_gain;
+            c.gain.shear_px_per_n *= gain;
+            c.gain.torsion_rad_per_nm *= gain;
+            c.gain.dilation_px_per_n *= gain;
+            c.lighting = config.profile.lighting;
             SyntheticGelSlim::new(c)
         };
         let left = sensor(
@@ -258,12 +260,9 @@ impl World {
             force: self.finger_force_tool()?,
             torque: Vector3::zeros(),
         };
-        apply_wrench(
-            &mut self.left,
-            &mut self.right,
-            &self.config.profile.grasp,
-            &wrench,
-        );
+        let [left, right] = self.config.profile.grasp.finger_loads(&wrench);
+        self.left.set_finger_load(&self.config.object.slip(left));
+        self.right.set_finger_load(&self.config.object.slip(right));
         self.left.read_into(&mut pair.left)?;
         self.right.read_into(&mut pair.right)?;
         self.frames += 1;
@@ -280,7 +279,7 @@ impl World {
     /// The same in the base frame: the human's force less what the object's
     /// inertia takes.
     fn finger_force_base(&self) -> Vector3<f64> {
-        self.human_force - self.acceleration * self.config.object_mass_kg
+        self.human_force - self.acceleration * self.config.object.mass_kg
     }
 
     /// The human's force on the object now, base frame, N.
