@@ -249,3 +249,57 @@ impl OperatorState {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A tour on a viscous point (v = F / B): it reaches waypoint after
+    /// waypoint, at efforts spread over its range, pausing now and then.
+    #[test]
+    fn a_tour_visits_waypoints_at_varied_effort_with_pauses() {
+        let region = WorkspaceBox {
+            min: [0.3, -0.25, 0.2],
+            max: [0.8, 0.25, 0.6],
+        };
+        let tour = Tour::across(region, 9);
+        let dt = 0.001;
+        let mut op = OperatorState::new(Operator::Tour(tour), dt, 9);
+        let (mut p, mut v) = (Vector3::new(0.55, 0.0, 0.4), Vector3::zeros());
+        let turn = Rotation3::identity();
+        let (mut legs, mut paused_s, mut peak, mut last_wp) = (0, 0.0, Vec::new(), None);
+        let mut leg_peak = 0.0f64;
+        for _ in 0..60_000 {
+            let f = op.force(dt, &p, &v, &turn);
+            v = f / 30.0;
+            p += v * dt;
+            if f.norm() == 0.0 {
+                paused_s += dt;
+            }
+            leg_peak = leg_peak.max(f.norm());
+            let wp = op.tour.as_ref().map(|t| t.waypoint);
+            if wp != last_wp {
+                legs += 1;
+                peak.push(leg_peak);
+                leg_peak = 0.0;
+                last_wp = wp;
+            }
+            for i in 0..3 {
+                assert!(
+                    p[i] > region.min[i] - 0.05 && p[i] < region.max[i] + 0.05,
+                    "left the region: {p:?}"
+                );
+            }
+        }
+        assert!(legs >= 8, "only {legs} legs in 60 s");
+        assert!(paused_s > 0.5, "no pauses ({paused_s} s)");
+        let (lo, hi) = peak[1..]
+            .iter()
+            .fold((f64::MAX, 0.0f64), |(a, b), &x| (a.min(x), b.max(x)));
+        assert!(
+            hi > 9.0 && lo < 6.0,
+            "efforts {lo:.1}..{hi:.1} N do not spread"
+        );
+        assert!(peak.iter().all(|&x| x <= 12.0 + 1e-9));
+    }
+}
