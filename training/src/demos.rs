@@ -1,0 +1,108 @@
+//! Demonstrations: the paper's data collection (§4.A) on the simulated
+//! demonstration robot. A human guides a grasped object across the
+//! workspace of `lbr_med_viscous` (f = −B v), a different object in each
+//! episode, at changing effort so velocities span a wide range of
+//! magnitudes and directions. Each episode is written as an MCAP recording
+//! in the recording contract, so a lab's real recordings take exactly the
+//! same path into the dataset.
+
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+use tactile::embodiment::WorkspaceBox;
+use tactile::embodiment::profiles::Profile;
+use tactile::perception::PipelineConfig;
+use tactile::record::{Recorder, RecorderOptions};
+use tactile::sim::{GraspedObject, Operator, Tour, WorldConfig, record_demonstration};
+
+use crate::error::Result;
+
+/// How many episodes, how long, how fast.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct DemoConfig {
+    /// Episodes, one object each (the paper: 62).
+    pub episodes: usize,
+    /// Seconds per episode (62 × 14.5 s at 30 Hz ≈ 27,000 pairs, the
+    /// paper's count).
+    pub seconds: f64,
+    /// Camera rate, Hz.
+    pub camera_hz: f64,
+    /// Robot-state rate (twist, pose, wrench), Hz.
+    pub state_hz: f64,
+    /// Seed of objects, tours and sensors.
+    pub seed: u64,
+}
+
+impl Default for DemoConfig {
+    fn default() -> Self {
+        DemoConfig {
+            episodes: 62,
+            seconds: 14.5,
+            camera_hz: 30.0,
+            state_hz: 100.0,
+            seed: 1,
+        }
+    }
+}
+
+/// One recorded episode.
+#[derive(Debug, Clone, Serialize)]
+pub struct Episode {
+    /// Its number.
+    pub index: usize,
+    /// Its seed (sensors, operator, object).
+    pub seed: u64,
+    /// The object grasped.
+    pub object: GraspedObject,
+    /// The recording.
+    pub path: PathBuf,
+    /// Frame pairs recorded.
+    pub frames: u64,
+}
+
+/// The seed of episode `index`.
+pub fn episode_seed(config: &DemoConfig, index: usize) -> u64 {
+    config
+        .seed
+        .wrapping_mul(1_000_003)
+        .wrapping_add(index as u64)
+}
+
+/// The world of episode `index`: the demonstration robot, a random object,
+/// a tour across the workspace less a 5 cm margin.
+pub fn episode_world(config: &DemoConfig, index: usize) -> Result<WorldConfig> {
+    let profile = Profile::by_name("lbr_med_viscous")?;
+    let seed = episode_seed(config, index);
+    let ws = profile.workspace;
+    let margin = 0.05;
+    let region = WorkspaceBox {
+        min: ws.min.map(|v| v + margin),
+        max: ws.max.map(|v| v - margin),
+    };
+    let mut world = WorldConfig::new(
+        profile,
+        Operator::Tour(Tour::across(region, seed)),
+        PipelineConfig::default(),
+    );
+    world.seed = seed;
+    world.camera_hz = config.camera_hz;
+    world.object = GraspedObject::random(seed);
+    Ok(world)
+}
+
+/// Records episode `index` to `dir/episode_NNN.mcap`.
+pub fn record_episode(config: &DemoConfig, index: usize, dir: &Path) -> Result<Episode> {
+    let world = episode_world(config, index)?;
+    let object = world.object;
+    let path = dir.join(format!("episode_{index:03}.mcap"));
+    let mut recorder = Recorder::create(&path, RecorderOptions::default())?;
+    let report = record_demonstration(world, config.seconds, config.state_hz, &mut recorder)?;
+    recorder.finish()?;
+    Ok(Episode {
+        index,
+        seed: episode_seed(config, index),
+        object,
+        path,
+        frames: report.frames,
+    })
+}
