@@ -1,5 +1,7 @@
 # libtactile: the two commands of the quick start, and a few helpers.
-#   make demo   run the pipeline on the bundled sample pair, write out/demo.png
+#   make demo   the paper's task: the shipped policy on four simulated
+#               students x three goals, Tables I and II, pictures in out/demo
+#   make train  demonstrations -> dataset -> training -> models/ (committed)
 #   make test   format, lint and every test (Rust, C/C++ later, Python)
 #   make bench  tactile bench, criterion benches, and the side-by-side Python run
 SHELL := bash
@@ -10,7 +12,7 @@ CARGO ?= cargo
 VENV_PY := .venv/bin/python
 export ORT_DYLIB_PATH ?= $(CURDIR)/.deps/onnxruntime/lib/libonnxruntime.so
 
-.PHONY: setup demo test lint bench compare clean lib header check-abi test-c test-cpp test-python install fuzz
+.PHONY: setup demo train train-check test lint bench compare clean lib header check-abi test-c test-cpp test-python install fuzz
 
 FUZZ_SECONDS ?= 60
 
@@ -26,7 +28,19 @@ setup:
 	@scripts/setup.sh
 
 demo: setup
-	$(CARGO) run --quiet -p tactile-cli -- demo --out out/demo.png
+	$(CARGO) run --quiet -p tactile-cli -- demo --out out/demo
+
+# Reproduces models/hhd-sfe-pt.onnx and models/linear-sf.onnx from nothing
+# but the repository: 62 simulated demonstrations, the pre-training
+# contacts, training and export (see the model cards for the time).
+train: setup
+	$(CARGO) run --quiet -p tactile-training --bin tactile-train -- all --models models --work out/train
+
+# Trains again into out/train-check and compares the validation loss with
+# the committed model's card (same seed: the same loss to 1e-4).
+train-check: setup
+	$(CARGO) run --quiet -p tactile-training --bin tactile-train -- all --models out/train-check --work out/train-check/work
+	$(CARGO) run --quiet -p tactile-training --bin tactile-train -- check models/hhd-sfe-pt.onnx out/train-check/hhd-sfe-pt.onnx
 
 lint: setup
 	$(CARGO) fmt --all -- --check

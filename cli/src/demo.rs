@@ -1,245 +1,421 @@
-//! `tactile demo`: the pipeline on the bundled sample pair, drawn as a picture.
+//! `tactile demo`: the paper's task end to end. The shipped policy
+//! (trained on demonstrations of the simulated LBR Med in viscous mode
+//! only) drives the four simulated student robots to their three goals,
+//! beside two baselines — a robot that does not move and a linear map from
+//! the raw shear field — and the results are printed as the paper's
+//! Tables I and II and drawn.
 
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use anyhow::{Context, Result, bail};
 use plotters::prelude::*;
-use tactile::frame::RgbImage;
-use tactile::image_io::read_sample_pairs;
-use tactile::perception::Mode;
+use serde::Serialize;
+use tactile::embodiment::profiles::Profile;
+use tactile::eval::{TrialReport, TrialSpec, goals, run_trial};
+use tactile::perception::PipelineConfig;
+use tactile::policy::{
+    ModelMetadata, OnnxOptions, OnnxPolicy, mlp_model, pipeline_for_model, read_metadata_props,
+};
 
 use crate::output::print_text;
 
-/// Runs the pipeline on a sample pair and writes a picture of the fields:
-/// per sensor the current image with the shear field, its irrotational
-/// part (pressing, divergence) and its solenoidal part (twisting, curl).
+/// Runs the goal-reaching evaluation of the paper (§4.B) on the simulated
+/// students Panda, 3D gantry, LBR Med and duAro1, three goals each, with
+/// the shipped policy (models/hhd-sfe-pt.onnx) and two baselines, and
+/// prints Table I (Fréchet distance) and Table II (success rate).
+///
+/// Writes to --out: report.json (every trial's six metrics), one
+/// trajectories_<robot>.svg per student (the policy's three paths against
+/// the straight lines and the 15 % tolerance), and tables.svg.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Folder of sample pairs (`<name>_{left,right}_{base,current}.png`);
-    /// default: the reference pairs bundled with the repository.
-    #[arg(long, value_name = "DIR")]
-    pairs: Option<PathBuf>,
-    /// Which pair to draw (its name prefix); default: the first.
+    /// The policy under test (default: the shipped models/hhd-sfe-pt.onnx,
+    /// or $TACTILE_MODEL).
+    #[arg(long, value_name = "MODEL.onnx")]
+    policy: Option<PathBuf>,
+    /// The linear baseline (default: the shipped models/linear-sf.onnx).
+    #[arg(long, value_name = "MODEL.onnx")]
+    linear: Option<PathBuf>,
+    /// Run the policy only, no baselines.
     #[arg(long)]
-    pair: Option<String>,
-    /// Perception mode.
-    #[arg(long, default_value = "compat")]
-    mode: Mode,
-    /// Where to write the picture.
-    #[arg(long, short, default_value = "out/demo.png")]
+    no_baselines: bool,
+    /// Simulated seconds per trial.
+    #[arg(long, default_value_t = 8.0)]
+    seconds: f64,
+    /// Seed of the trials (goal k uses seed + k).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Trials run at once (default: one per core).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Folder for the report and the pictures.
+    #[arg(long, default_value = "out/demo")]
     out: PathBuf,
 }
 
-/// The bundled pairs, found from the source tree (the demo runs from a
-/// checkout, through `make demo`).
-fn bundled_pairs() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/reference/pipeline")
+/// Where the shipped models live: $TACTILE_MODELS, else the source tree's
+/// `models/` (the CLI runs from a checkout, through `make demo`).
+pub(crate) fn models_dir() -> PathBuf {
+    std::env::var_os("TACTILE_MODELS")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../models"))
+}
+
+/// The default policy: $TACTILE_MODEL, else `models/hhd-sfe-pt.onnx`.
+pub(crate) fn default_model() -> PathBuf {
+    std::env::var_os("TACTILE_MODEL")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| models_dir().join("hhd-sfe-pt.onnx"))
+}
+
+/// A method under evaluation: a name and a model.
+struct Method {
+    name: String,
+    bytes: Vec<u8>,
+    pipeline: PipelineConfig,
+}
+
+fn method(name: &str, path: &Path) -> Result<Method> {
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let meta = read_metadata_props(&bytes)
+        .with_context(|| format!("{} is not a model", path.display()))?;
+    let pipeline = pipeline_for_model(&meta, PipelineConfig::default());
+    Ok(Method {
+        name: name.to_string(),
+        bytes,
+        pipeline,
+    })
+}
+
+/// A model that always answers zero, fed by `pipeline`: the robot that
+/// does not move (perception still runs, so the loop costs the same).
+fn no_move(pipeline: PipelineConfig) -> Method {
+    let shape = pipeline.tensor_shape();
+    let n: usize = shape.iter().product();
+    let card = serde_json::json!({"name": "no-move", "architecture": "constant zero velocity"});
+    let meta = ModelMetadata::for_pipeline(&pipeline, &card);
+    Method {
+        name: "no-move".into(),
+        bytes: mlp_model(shape, &meta, &[(vec![0.0; 3 * n], vec![0.0; 3])]),
+        pipeline,
+    }
+}
+
+/// The paper's column order.
+const STUDENTS: [&str; 4] = ["lbr_med", "panda", "gantry3d", "duaro1"];
+const COLUMN: [&str; 4] = ["LBR Med", "Panda", "3D Gantry", "duAro1"];
+
+#[derive(Serialize)]
+struct Cell {
+    embodiment: &'static str,
+    frechet_mm_mean: f64,
+    frechet_mm_std: f64,
+    success_rate: f64,
+}
+
+#[derive(Serialize)]
+struct Row {
+    method: String,
+    cells: Vec<Cell>,
+    successes: usize,
+    trials: usize,
+}
+
+#[derive(Serialize)]
+struct TrialEntry<'a> {
+    method: &'a str,
+    embodiment: &'a str,
+    goal_index: usize,
+    goal: [f64; 3],
+    #[serde(flatten)]
+    trial: &'a TrialReport,
 }
 
 pub fn run(args: &Args) -> Result<()> {
-    let dir = args.pairs.clone().unwrap_or_else(bundled_pairs);
-    let pairs = read_sample_pairs(&dir)?;
-    let pair = match &args.pair {
-        None => &pairs[0],
-        Some(name) => pairs.iter().find(|p| &p.name == name).with_context(|| {
-            let names: Vec<&str> = pairs.iter().map(|p| p.name.as_str()).collect();
-            format!(
-                "no pair {name:?} in {} (have {})",
-                dir.display(),
-                names.join(", ")
-            )
-        })?,
+    if !(args.seconds.is_finite() && args.seconds > 0.0) {
+        bail!("--seconds {} must be positive", args.seconds);
+    }
+    let policy_path = args.policy.clone().unwrap_or_else(default_model);
+    let main = method("HHD-SFE-PT", &policy_path).with_context(|| {
+        "the default policy is missing: run `make train` (or pass --policy MODEL.onnx)".to_string()
+    })?;
+    let main_name = if args.policy.is_some() {
+        policy_path
+            .file_stem()
+            .map_or("policy".into(), |s| s.to_string_lossy().into_owned())
+    } else {
+        "HHD-SFE-PT".into()
     };
-    let (sf, hhd) = crate::shear::shear(
-        &[(&pair.left.0, &pair.left.1), (&pair.right.0, &pair.right.1)],
-        args.mode,
-    )?;
-    if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent)
-            .with_context(|| format!("cannot create {}", parent.display()))?;
+    let mut methods = vec![Method {
+        name: main_name,
+        ..main
+    }];
+    if !args.no_baselines {
+        methods.insert(0, no_move(methods[0].pipeline));
+        let linear = args
+            .linear
+            .clone()
+            .unwrap_or_else(|| models_dir().join("linear-sf.onnx"));
+        methods.insert(1, method("linear-SF", &linear)?);
     }
-    let fonts = register_font();
-    draw(&args.out, [&pair.left.1, &pair.right.1], &sf, &hhd, fonts)
-        .with_context(|| format!("drawing {}", args.out.display()))?;
-    let mut summary = format!(
-        "pair {} ({} mode): {}x{} images -> {}x{} grid per sensor\n",
-        pair.name,
-        args.mode,
-        pair.left.0.rows(),
-        pair.left.0.cols(),
-        sf[0].len(),
-        sf[0][0].len()
+    let profiles: Vec<Profile> = STUDENTS
+        .iter()
+        .map(|n| Profile::by_name(n))
+        .collect::<Result<_, _>>()?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+
+    // Every (method, robot, goal), spread over the workers; each worker
+    // loads its own ONNX Runtime session per method.
+    let jobs: Vec<(usize, usize, usize)> = (0..methods.len())
+        .flat_map(|m| (0..profiles.len()).flat_map(move |p| (0..3).map(move |g| (m, p, g))))
+        .collect();
+    let workers = args
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .clamp(1, jobs.len());
+    let bar = indicatif::ProgressBar::new(jobs.len() as u64).with_style(
+        indicatif::ProgressStyle::with_template(
+            "{prefix} [{bar:30}] {pos}/{len} trials, {elapsed} ({eta} left)",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    for (s, side) in ["left", "right"].iter().enumerate() {
-        let mean = |c: usize| mean_of(&sf[2 * s + c]);
-        summary += &format!(
-            "  {side:5} mean shear ({:+.3}, {:+.3}) px, max |shear| {:.3} px, max |irrotational| {:.3}, max |solenoidal| {:.3}\n",
-            mean(0),
-            mean(1),
-            max_norm(&sf[2 * s], &sf[2 * s + 1]),
-            max_norm(&hhd[4 * s + 2], &hhd[4 * s + 3]),
-            max_norm(&hhd[4 * s], &hhd[4 * s + 1]),
-        );
-    }
-    if !fonts {
-        summary +=
-            "  (no DejaVu font found: the picture has no labels; install fonts-dejavu-core)\n";
-    }
-    summary += &format!("wrote {}\n", args.out.display());
-    print_text(&summary)
-}
-
-fn mean_of(grid: &[Vec<f32>]) -> f32 {
-    let n = grid.iter().map(Vec::len).sum::<usize>().max(1);
-    grid.iter().flatten().sum::<f32>() / n as f32
-}
-
-fn max_norm(u: &[Vec<f32>], v: &[Vec<f32>]) -> f32 {
-    u.iter()
-        .flatten()
-        .zip(v.iter().flatten())
-        .map(|(a, b)| a.hypot(*b))
-        .fold(0.0, f32::max)
-}
-
-/// Registers DejaVu Sans for the labels; false if it is not installed.
-pub(crate) fn register_font() -> bool {
-    const CANDIDATES: [&str; 2] = [
-        "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
-        "/usr/share/fonts/TTF/DejaVuSans.ttf",
-    ];
-    for path in CANDIDATES {
-        if let Ok(bytes) = std::fs::read(path) {
-            // plotters keeps fonts for the life of the process.
-            let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-            if plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).is_ok() {
-                return true;
-            }
-        }
-    }
-    false
-}
-
-const TITLE_H: u32 = 28;
-const GAP: u32 = 8;
-
-pub(crate) fn draw(
-    out: &Path,
-    images: [&RgbImage; 2],
-    sf: &[Vec<Vec<f32>>],
-    hhd: &[Vec<Vec<f32>>],
-    fonts: bool,
-) -> Result<()> {
-    let (rows, cols) = images[0].size();
-    let (pw, ph) = (cols as u32, rows as u32);
-    let width = 3 * pw + 4 * GAP;
-    let height = 2 * (ph + TITLE_H) + 3 * GAP;
-    let mut buf = vec![255u8; (width * height * 3) as usize];
-    // Paint the images first (dimmed for the HHD panels) straight into the
-    // frame buffer, then draw on top with plotters.
-    for (s, image) in images.iter().enumerate() {
-        for panel in 0..3u32 {
-            let (x0, y0) = panel_origin(panel, s as u32, pw, ph);
-            let dim = if panel == 0 { 1.0 } else { 0.45 };
-            for y in 0..rows {
-                let src = &image.as_bytes()[y * cols * 3..(y + 1) * cols * 3];
-                let at = (((y0 + y as u32) * width + x0) * 3) as usize;
-                for (d, &v) in buf[at..at + cols * 3].iter_mut().zip(src) {
-                    *d = (f32::from(v) * dim + 255.0 * (1.0 - dim) * 0.15) as u8;
+    bar.set_prefix("closed-loop trials");
+    let next = AtomicUsize::new(0);
+    let results: Mutex<Vec<Option<Result<TrialReport>>>> =
+        Mutex::new((0..jobs.len()).map(|_| None).collect());
+    std::thread::scope(|s| {
+        for _ in 0..workers {
+            s.spawn(|| {
+                let mut sessions: Vec<Option<OnnxPolicy>> =
+                    (0..methods.len()).map(|_| None).collect();
+                loop {
+                    let k = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(&(m, p, g)) = jobs.get(k) else { break };
+                    let result = (|| -> Result<TrialReport> {
+                        let method = &methods[m];
+                        if sessions[m].is_none() {
+                            sessions[m] = Some(OnnxPolicy::from_bytes(
+                                &method.name,
+                                &method.bytes,
+                                &method.pipeline,
+                                &OnnxOptions::default(),
+                            )?);
+                        }
+                        let policy = sessions[m].as_mut().context("no session")?;
+                        let profile = &profiles[p];
+                        let spec = TrialSpec {
+                            goal: goals(&profile.workspace)[g],
+                            pipeline: method.pipeline,
+                            trial: g,
+                            seed: args.seed + g as u64,
+                            seconds: args.seconds,
+                        };
+                        run_trial(profile, &spec, policy, None).with_context(|| {
+                            format!("{} on {} goal {g}", method.name, profile.name)
+                        })
+                    })();
+                    if let Ok(mut r) = results.lock() {
+                        r[k] = Some(result);
+                    }
+                    bar.inc(1);
                 }
-            }
+            });
         }
-    }
+    });
+    bar.finish_and_clear();
+    let mut trials: Vec<TrialReport> = Vec::with_capacity(jobs.len());
+    for r in results
+        .into_inner()
+        .map_err(|_| anyhow::anyhow!("a trial worker panicked"))?
     {
-        let root = BitMapBackend::with_buffer(&mut buf, (width, height)).into_drawing_area();
-        let panels = [
-            ("shear field", [0usize, 1], RGBColor(255, 220, 0)),
-            ("irrotational (press)", [2, 3], RGBColor(255, 90, 60)),
-            ("solenoidal (twist)", [0, 1], RGBColor(80, 200, 255)),
-        ];
-        for s in 0..2usize {
-            for (p, (title, comps, colour)) in panels.iter().enumerate() {
-                let (u, v) = if p == 0 {
-                    (&sf[2 * s + comps[0]], &sf[2 * s + comps[1]])
+        trials.push(r.context("a trial never ran")??);
+    }
+    let at = |m: usize, p: usize, g: usize| &trials[(m * profiles.len() + p) * 3 + g];
+
+    let rows: Vec<Row> = methods
+        .iter()
+        .enumerate()
+        .map(|(m, method)| {
+            let cells: Vec<Cell> = (0..profiles.len())
+                .map(|p| {
+                    let f: Vec<f64> = (0..3)
+                        .map(|g| at(m, p, g).metrics.frechet_m * 1e3)
+                        .collect();
+                    let mean = f.iter().sum::<f64>() / 3.0;
+                    let std = (f.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / 3.0).sqrt();
+                    let ok = (0..3).filter(|&g| at(m, p, g).metrics.success).count();
+                    Cell {
+                        embodiment: STUDENTS[p],
+                        frechet_mm_mean: mean,
+                        frechet_mm_std: std,
+                        success_rate: ok as f64 / 3.0,
+                    }
+                })
+                .collect();
+            let successes = (0..profiles.len())
+                .flat_map(|p| (0..3).map(move |g| (p, g)))
+                .filter(|&(p, g)| at(m, p, g).metrics.success)
+                .count();
+            Row {
+                method: method.name.clone(),
+                cells,
+                successes,
+                trials: profiles.len() * 3,
+            }
+        })
+        .collect();
+
+    let entries: Vec<TrialEntry> = jobs
+        .iter()
+        .zip(&trials)
+        .map(|(&(m, p, g), t)| TrialEntry {
+            method: &methods[m].name,
+            embodiment: STUDENTS[p],
+            goal_index: g,
+            goal: t.trajectory.goal,
+            trial: t,
+        })
+        .collect();
+    let report = serde_json::json!({
+        "policy": policy_path,
+        "seconds": args.seconds,
+        "seed": args.seed,
+        "tables": rows,
+        "trials": entries,
+    });
+    std::fs::write(
+        args.out.join("report.json"),
+        serde_json::to_string_pretty(&report)?,
+    )?;
+    let fonts = crate::fields::register_font();
+    let main_index = methods.len() - 1;
+    for (p, profile) in profiles.iter().enumerate() {
+        let ts: Vec<TrialReport> = (0..3).map(|g| at(main_index, p, g).clone()).collect();
+        crate::eval::draw_trajectories(
+            &args.out.join(format!("trajectories_{}.svg", profile.name)),
+            profile,
+            &ts,
+            fonts,
+        )?;
+    }
+    draw_tables(&args.out.join("tables.svg"), &rows, fonts)?;
+    print_text(&tables_text(&rows, &args.out))
+}
+
+fn tables_text(rows: &[Row], out: &Path) -> String {
+    let mut t = String::from(
+        "Table I. Fréchet distance from the straight-line path (mm), lower is better; mean ± std over 3 goals\n",
+    );
+    t += &format!("{:<12}", "Method");
+    for c in COLUMN {
+        t += &format!("{c:>16}");
+    }
+    t += "\n";
+    for r in rows {
+        t += &format!("{:<12}", r.method);
+        for c in &r.cells {
+            t += &format!(
+                "{:>16}",
+                format!("{:.1} ± {:.1}", c.frechet_mm_mean, c.frechet_mm_std)
+            );
+        }
+        t += "\n";
+    }
+    t +=
+        "\nTable II. Task success rate (%), higher is better; mean over 3 goals (15 % tolerance)\n";
+    t += &format!("{:<12}", "Method");
+    for c in COLUMN {
+        t += &format!("{c:>16}");
+    }
+    t += &format!("{:>12}\n", "all");
+    for r in rows {
+        t += &format!("{:<12}", r.method);
+        for c in &r.cells {
+            t += &format!("{:>16.2}", c.success_rate * 100.0);
+        }
+        t += &format!("{:>12}\n", format!("{}/{}", r.successes, r.trials));
+    }
+    t += &format!(
+        "\nwrote {0}/report.json, {0}/tables.svg and {0}/trajectories_<robot>.svg\n",
+        out.display()
+    );
+    t
+}
+
+/// Both tables as grouped bars: Fréchet distance (with the spread over
+/// goals) and success rate, per robot and method.
+fn draw_tables(path: &Path, rows: &[Row], fonts: bool) -> Result<()> {
+    let root = SVGBackend::new(path, (1100, 440)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let panels = root.split_evenly((1, 2));
+    let n = rows.len().max(1);
+    let max_f = rows
+        .iter()
+        .flat_map(|r| r.cells.iter().map(|c| c.frechet_mm_mean + c.frechet_mm_std))
+        .fold(1.0f64, f64::max);
+    for (panel, (title, top)) in panels.iter().zip([
+        ("Fréchet distance (mm), lower is better", max_f * 1.1),
+        ("success rate (%)", 105.0),
+    ]) {
+        let mut chart = ChartBuilder::on(panel)
+            .margin(14)
+            .caption(if fonts { title } else { "" }, ("sans-serif", 16))
+            .x_label_area_size(if fonts { 30 } else { 0 })
+            .y_label_area_size(if fonts { 45 } else { 0 })
+            .build_cartesian_2d(0.0..4.0, 0.0..top)?;
+        if fonts {
+            chart
+                .configure_mesh()
+                .disable_x_mesh()
+                .x_labels(4)
+                .x_label_formatter(&|x: &f64| {
+                    COLUMN
+                        .get(x.floor() as usize)
+                        .map_or(String::new(), |s| s.to_string())
+                })
+                .draw()?;
+        }
+        for (m, r) in rows.iter().enumerate() {
+            let colour = crate::eval::COLOURS[m % crate::eval::COLOURS.len()];
+            let width = 0.8 / n as f64;
+            let series = chart.draw_series(r.cells.iter().enumerate().map(|(p, c)| {
+                let x0 = p as f64 + 0.1 + m as f64 * width;
+                let v = if top > 104.0 {
+                    c.success_rate * 100.0
                 } else {
-                    (&hhd[4 * s + comps[0]], &hhd[4 * s + comps[1]])
+                    c.frechet_mm_mean
                 };
-                let (x0, y0) = panel_origin(p as u32, s as u32, pw, ph);
-                let peak = max_norm(u, v);
-                if fonts {
-                    let side = if s == 0 { "left" } else { "right" };
-                    let label = format!("{side}: {title}, max {peak:.2} px");
-                    root.draw(&Text::new(
-                        label,
-                        (x0 as i32, y0 as i32 - TITLE_H as i32 + 6),
-                        ("sans-serif", 17).into_font().color(&BLACK),
-                    ))?;
-                }
-                draw_arrows(&root, (x0, y0), (rows, cols), u, v, peak, *colour)?;
+                Rectangle::new([(x0, 0.0), (x0 + width * 0.9, v)], colour.filled())
+            }))?;
+            if fonts {
+                series.label(r.method.clone()).legend(move |(x, y)| {
+                    Rectangle::new([(x, y - 5), (x + 10, y + 5)], colour.filled())
+                });
+            }
+            if top < 104.0 {
+                chart.draw_series(r.cells.iter().enumerate().map(|(p, c)| {
+                    let x = p as f64 + 0.1 + (m as f64 + 0.45) * width;
+                    PathElement::new(
+                        vec![
+                            (x, (c.frechet_mm_mean - c.frechet_mm_std).max(0.0)),
+                            (x, c.frechet_mm_mean + c.frechet_mm_std),
+                        ],
+                        BLACK.stroke_width(1),
+                    )
+                }))?;
             }
         }
-        root.present()?;
-    }
-    let image = RgbImage::from_vec(height as usize, width as usize, buf)?;
-    tactile::image_io::write_png(out, &image)?;
-    Ok(())
-}
-
-fn panel_origin(panel: u32, side: u32, pw: u32, ph: u32) -> (u32, u32) {
-    (
-        GAP + panel * (pw + GAP),
-        GAP + TITLE_H + side * (ph + TITLE_H + GAP),
-    )
-}
-
-/// One arrow per grid cell from its centre, scaled so the longest is 1.2
-/// cells long.
-fn draw_arrows<DB: DrawingBackend>(
-    root: &DrawingArea<DB, plotters::coord::Shift>,
-    origin: (u32, u32),
-    (rows, cols): (usize, usize),
-    u: &[Vec<f32>],
-    v: &[Vec<f32>],
-    peak: f32,
-    colour: RGBColor,
-) -> Result<()>
-where
-    DB::ErrorType: 'static,
-{
-    let (gr, gc) = (u.len(), u.first().map_or(0, Vec::len));
-    if gr == 0 || gc == 0 {
-        bail!("empty grid");
-    }
-    let cell = (rows as f32 / gr as f32).min(cols as f32 / gc as f32);
-    let scale = if peak > 0.0 { 1.2 * cell / peak } else { 0.0 };
-    let style = ShapeStyle::from(&colour).stroke_width(2);
-    for y in 0..gr {
-        for x in 0..gc {
-            let cx = origin.0 as f32 + (x as f32 + 0.5) * cols as f32 / gc as f32;
-            let cy = origin.1 as f32 + (y as f32 + 0.5) * rows as f32 / gr as f32;
-            let (dx, dy) = (u[y][x] * scale, v[y][x] * scale);
-            let (tx, ty) = (cx + dx, cy + dy);
-            root.draw(&Circle::new((cx as i32, cy as i32), 1, style.filled()))?;
-            if dx.hypot(dy) < 1.5 {
-                continue;
-            }
-            root.draw(&PathElement::new(
-                vec![(cx as i32, cy as i32), (tx as i32, ty as i32)],
-                style,
-            ))?;
-            // Arrow head: two short strokes back from the tip.
-            let (len, angle) = (dx.hypot(dy), dy.atan2(dx));
-            let head = (0.3 * len).clamp(3.0, 8.0);
-            for turn in [2.6f32, -2.6] {
-                let a = angle + turn;
-                let hx = tx + head * a.cos();
-                let hy = ty + head * a.sin();
-                root.draw(&PathElement::new(
-                    vec![(tx as i32, ty as i32), (hx as i32, hy as i32)],
-                    style,
-                ))?;
-            }
+        if fonts {
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .draw()?;
         }
     }
+    root.present()?;
     Ok(())
 }

@@ -161,14 +161,8 @@ pub fn run(args: &Args) -> Result<()> {
             dir.join("report.json"),
             serde_json::to_string_pretty(&report)?,
         )?;
-        let fonts = crate::demo::register_font();
-        draw_trajectories(
-            &dir.join("trajectories.svg"),
-            &profile,
-            goal.into(),
-            &trials,
-            fonts,
-        )?;
+        let fonts = crate::fields::register_font();
+        draw_trajectories(&dir.join("trajectories.svg"), &profile, &trials, fonts)?;
         draw_metrics(&dir.join("metrics.svg"), &report, fonts)?;
     }
     if args.json {
@@ -232,8 +226,8 @@ fn draw_fields(dir: &Path, trial: usize, mode: Mode) -> Result<()> {
         bail!("the trial recorded no pair");
     };
     let (sf, hhd) = crate::shear::shear(&[(&lb.image, &lc.image), (&rb.image, &rc.image)], mode)?;
-    let fonts = crate::demo::register_font();
-    crate::demo::draw(
+    let fonts = crate::fields::register_font();
+    crate::fields::draw(
         &dir.join(format!("trial{trial}_fields.png")),
         [&lc.image, &rc.image],
         &sf,
@@ -246,7 +240,7 @@ fn norm(v: &[f64; 3]) -> f64 {
     (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
 }
 
-const COLOURS: [RGBColor; 6] = [
+pub(crate) const COLOURS: [RGBColor; 6] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
     RGBColor(44, 160, 44),
@@ -257,10 +251,9 @@ const COLOURS: [RGBColor; 6] = [
 
 /// Trajectories against the straight line and the goal tolerance (like the
 /// paper's Fig. 5): top view (x, y) and side view (x, z).
-fn draw_trajectories(
+pub(crate) fn draw_trajectories(
     path: &Path,
     profile: &Profile,
-    goal: [f64; 3],
     trials: &[TrialReport],
     fonts: bool,
 ) -> Result<()> {
@@ -297,19 +290,24 @@ fn draw_trajectories(
             [(ws.min[a], ws.min[b]), (ws.max[a], ws.max[b])],
             BLACK.stroke_width(1),
         )))?;
-        let circle: Vec<(f64, f64)> = (0..=64)
-            .map(|k| {
-                let t = k as f64 / 64.0 * std::f64::consts::TAU;
-                (goal[a] + tolerance * t.cos(), goal[b] + tolerance * t.sin())
-            })
-            .collect();
-        chart.draw_series(std::iter::once(PathElement::new(
-            circle,
-            RGBColor(120, 120, 120).stroke_width(1),
-        )))?;
         for (k, t) in trials.iter().enumerate() {
             let colour = COLOURS[k % COLOURS.len()];
-            let start = t.trajectory.start;
+            let (start, goal) = (t.trajectory.start, t.trajectory.goal);
+            let circle: Vec<(f64, f64)> = (0..=64)
+                .map(|k| {
+                    let t = k as f64 / 64.0 * std::f64::consts::TAU;
+                    (goal[a] + tolerance * t.cos(), goal[b] + tolerance * t.sin())
+                })
+                .collect();
+            chart.draw_series(std::iter::once(PathElement::new(
+                circle,
+                RGBColor(120, 120, 120).stroke_width(1),
+            )))?;
+            chart.draw_series(std::iter::once(Cross::new(
+                (goal[a], goal[b]),
+                6,
+                RED.stroke_width(2),
+            )))?;
             chart.draw_series(std::iter::once(PathElement::new(
                 vec![(start[a], start[b]), (goal[a], goal[b])],
                 RGBColor(160, 160, 160).stroke_width(1),
@@ -325,11 +323,6 @@ fn draw_trajectories(
                 colour.filled(),
             )))?;
         }
-        chart.draw_series(std::iter::once(Cross::new(
-            (goal[a], goal[b]),
-            6,
-            RED.stroke_width(2),
-        )))?;
     }
     root.present()?;
     Ok(())

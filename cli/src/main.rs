@@ -4,6 +4,7 @@
 mod bench;
 mod demo;
 mod eval;
+mod fields;
 mod hhd;
 mod metrics;
 mod output;
@@ -31,6 +32,7 @@ enum Command {
     Shear(shear::Args),
     Bench(bench::Args),
     Demo(demo::Args),
+    Fields(fields::Args),
     Policy(policy::Args),
     Run(run::Args),
     Metrics(metrics::Args),
@@ -46,6 +48,7 @@ fn main() -> ExitCode {
         Command::Shear(args) => shear::run(&args),
         Command::Bench(args) => bench::run(&args),
         Command::Demo(args) => demo::run(&args),
+        Command::Fields(args) => fields::run(&args),
         Command::Policy(args) => policy::run(&args),
         Command::Run(args) => run::run(&args),
         Command::Metrics(args) => metrics::run(&args),

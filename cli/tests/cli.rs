@@ -255,9 +255,9 @@ fn bench_json_has_both_ticks() {
 }
 
 #[test]
-fn demo_writes_a_picture() {
-    let out_file = scratch("demo.png");
-    let out = tactile(&["demo", "--out", out_file.to_str().unwrap()]);
+fn fields_writes_a_picture() {
+    let out_file = scratch("fields.png");
+    let out = tactile(&["fields", "--out", out_file.to_str().unwrap()]);
     assert!(
         out.status.success(),
         "{}",
@@ -271,7 +271,7 @@ fn demo_writes_a_picture() {
     assert_eq!((w, h), (3 * 427 + 4 * 8, 2 * (320 + 28) + 3 * 8));
     assert_clean_error(
         &tactile(&[
-            "demo",
+            "fields",
             "--pair",
             "nope",
             "--out",
@@ -289,6 +289,7 @@ fn every_command_has_help() {
         &["shear", "--help"],
         &["bench", "--help"],
         &["demo", "--help"],
+        &["fields", "--help"],
     ] {
         let out = tactile(cmd);
         assert!(out.status.success(), "{cmd:?}");
