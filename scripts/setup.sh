@@ -22,8 +22,8 @@ die() { printf 'setup: error: %s\n' "$*" >&2; exit 1; }
 # OpenCV for the camera sensor and the reference Farneback; clang and
 # libclang-dev for the opencv crate's binding generator; fonts for the demo
 # picture's labels; cmake for the C++ package test; abi-compliance-checker
-# for make check-abi.
-APT_PACKAGES=(libopencv-dev clang libclang-dev pkg-config fonts-dejavu-core cmake abi-compliance-checker xz-utils)
+# for make check-abi; socat for the G-code tests' pty pairs (a stand-in cable).
+APT_PACKAGES=(libopencv-dev clang libclang-dev pkg-config fonts-dejavu-core cmake abi-compliance-checker xz-utils socat)
 missing=()
 for p in "${APT_PACKAGES[@]}"; do
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -60,6 +60,10 @@ impl From<ErrorKind> for tactile_status {
             ErrorKind::Model => TACTILE_ERR_MODEL,
             ErrorKind::Runtime => TACTILE_ERR_RUNTIME,
             ErrorKind::NonFinite => TACTILE_ERR_NON_FINITE,
+            // No C entry point drives an SDK embodiment (the host owns its
+            // robot), so none can return this yet; it gets its own status,
+            // added at the end, when one does.
+            ErrorKind::Embodiment => TACTILE_ERR_INTERNAL,
             _ => TACTILE_ERR_INTERNAL,
         }
     }

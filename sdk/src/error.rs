@@ -32,8 +32,38 @@ pub enum ErrorKind {
     Runtime,
     /// A computation produced NaN or infinity where a number was required.
     NonFinite,
+    /// A robot failed or refused: its link dropped, its firmware reported an
+    /// error or reset, it did not answer in time ([`EmbodimentFault`] says which).
+    Embodiment,
     /// An internal invariant broke (a worker thread died); the object is unusable.
     Internal,
+}
+
+/// What went wrong with a robot, inside [`ErrorKind::Embodiment`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum EmbodimentFault {
+    /// The link: the port cannot be opened, a read or write failed, the
+    /// connection dropped.
+    Connection,
+    /// The robot did not answer within its timeout.
+    Timeout,
+    /// The robot's firmware reported an error, halted or reset itself.
+    Firmware,
+    /// The robot's answers break its protocol (an acknowledgement went
+    /// missing, a resend was asked for a line no longer kept).
+    Protocol,
+}
+
+impl std::fmt::Display for EmbodimentFault {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            EmbodimentFault::Connection => "connection",
+            EmbodimentFault::Timeout => "timeout",
+            EmbodimentFault::Firmware => "firmware",
+            EmbodimentFault::Protocol => "protocol",
+        })
+    }
 }
 
 /// Every error the SDK returns.
@@ -125,6 +155,16 @@ pub enum Error {
         /// What was not finite.
         what: &'static str,
     },
+    /// A robot failed or refused (its link, its firmware, its timing).
+    #[error("embodiment {robot}: {fault}: {reason}")]
+    Embodiment {
+        /// The robot (its name and port or address).
+        robot: String,
+        /// The class of fault.
+        fault: EmbodimentFault,
+        /// What happened, with the line or value involved.
+        reason: String,
+    },
     /// An internal invariant broke.
     #[error("internal error: {0}")]
     Internal(&'static str),
@@ -144,6 +184,7 @@ impl Error {
             Error::Sensor { .. } => ErrorKind::Sensor,
             Error::Unsynchronised { .. } => ErrorKind::Unsynchronised,
             Error::NotTared { .. } => ErrorKind::NotTared,
+            Error::Embodiment { .. } => ErrorKind::Embodiment,
             Error::Internal(_) => ErrorKind::Internal,
         }
     }

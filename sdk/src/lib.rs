@@ -39,4 +39,4 @@ pub mod record;
 pub mod sensor;
 pub mod sim;
 
-pub use error::{Error, ErrorKind, Result};
+pub use error::{EmbodimentFault, Error, ErrorKind, Result};

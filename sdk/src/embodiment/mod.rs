@@ -5,6 +5,7 @@
 //! controller maps the policy's tool-frame velocity into the base frame
 //! with [`EmbodimentState::tool_to_base`] before it commands.
 
+pub mod gcode;
 pub mod profiles;
 pub mod sim;
 
