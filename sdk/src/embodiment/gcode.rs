@@ -633,7 +633,8 @@ impl GcodeGantry {
     pub fn wait_stopped(&self, timeout: Duration) -> Option<StopOutcome> {
         let asked = lock(&self.shared).stop_requests;
         let _ = self.wait_for(Instant::now() + timeout, |s| {
-            s.stops_done >= asked || s.exited
+            // After a fault, the thread's own stop is the one to wait for.
+            (s.stops_done >= asked && (s.fault.is_none() || s.stop_outcome.is_some())) || s.exited
         });
         lock(&self.shared).stop_outcome
     }

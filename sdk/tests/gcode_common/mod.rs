@@ -1,0 +1,256 @@
+//! Peers for the G-code gantry tests: OctoPrint's virtual printer behind a
+//! pty (a separate Python process), and a socat pty pair whose far end the
+//! test drives as a scripted firmware. Every child is killed by a Drop
+//! guard, also when a test fails.
+#![allow(dead_code)]
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::path::PathBuf;
+use std::process::{Child, ChildStdin, Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use tactile::embodiment::gcode::GcodeConfig;
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// The venv's Python; a clear failure (not a skip) without it.
+pub fn venv_python() -> PathBuf {
+    let py = repo().join(".venv/bin/python");
+    assert!(
+        py.exists(),
+        "{} is missing: run scripts/setup.sh (it installs OctoPrint's virtual printer)",
+        py.display()
+    );
+    py
+}
+
+/// Kills its child on drop.
+pub struct ChildGuard(pub Option<Child>);
+
+impl ChildGuard {
+    pub fn kill(&mut self) {
+        if let Some(mut c) = self.0.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+impl Drop for ChildGuard {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}
+
+/// Reads one line from `r` on a helper thread, waiting at most `timeout`.
+fn first_line<R: Read + Send + 'static>(r: R, timeout: Duration, what: &str) -> String {
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        let mut r = BufReader::new(r);
+        let mut line = String::new();
+        let _ = r.read_line(&mut line);
+        let _ = tx.send(line);
+        // Keep draining so the child never blocks on a full pipe.
+        let mut sink = Vec::new();
+        let _ = r.read_to_end(&mut sink);
+    });
+    rx.recv_timeout(timeout)
+        .unwrap_or_else(|_| panic!("{what} did not start within {timeout:?}"))
+}
+
+/// OctoPrint's virtual printer on a pty.
+pub struct VirtualPrinter {
+    pub path: String,
+    log: PathBuf,
+    stdin: Option<ChildStdin>,
+    child: ChildGuard,
+}
+
+impl VirtualPrinter {
+    /// Starts the peer with these plugin settings (`key`, JSON value).
+    pub fn start(settings: &[(&str, &str)]) -> Self {
+        let dir = std::env::temp_dir().join(format!(
+            "tactile-vp-{}-{}",
+            std::process::id(),
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_nanos())
+                .unwrap_or(0)
+        ));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let log = dir.join("received.log");
+        let mut cmd = Command::new(venv_python());
+        cmd.arg(repo().join("tests/peers/virtual_printer_pty.py"))
+            .arg("--log")
+            .arg(&log);
+        // Quiet by default: no idle "wait" lines unless a test asks.
+        let mut all = vec![("sendWait", "false")];
+        all.extend_from_slice(settings);
+        for (k, v) in all {
+            cmd.arg("--set").arg(format!("{k}={v}"));
+        }
+        let mut child = cmd
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("cannot start the virtual printer peer");
+        let stdout = child.stdout.take().expect("stdout");
+        let stdin = child.stdin.take();
+        let guard = ChildGuard(Some(child));
+        let path = first_line(stdout, Duration::from_secs(30), "the virtual printer")
+            .trim()
+            .to_string();
+        assert!(path.starts_with("/dev/"), "peer printed {path:?}");
+        VirtualPrinter {
+            path,
+            log,
+            stdin,
+            child: guard,
+        }
+    }
+
+    /// Hands `line` to the printer as if the host had sent it.
+    pub fn inject(&mut self, line: &str) {
+        let stdin = self.stdin.as_mut().expect("peer stdin");
+        writeln!(stdin, "{line}").expect("write to the peer");
+        stdin.flush().expect("flush the peer");
+    }
+
+    /// Every line the printer received from the host, as the peer logged
+    /// them (Python reprs of the bytes, e.g. `b'N3 M114*35\n'`).
+    pub fn received(&self) -> Vec<String> {
+        std::fs::read_to_string(&self.log)
+            .unwrap_or_default()
+            .lines()
+            .filter(|l| !l.starts_with('#'))
+            .map(str::to_string)
+            .collect()
+    }
+
+    /// Kills the peer (the cable is pulled).
+    pub fn kill(&mut self) {
+        self.stdin = None;
+        self.child.kill();
+    }
+}
+
+/// A config for a test: the gantry3d box and limits on `port`, quick
+/// timeouts.
+pub fn test_config(port: &str) -> GcodeConfig {
+    let mut c = GcodeConfig::gantry3d(port);
+    c.connect_timeout = Duration::from_secs(5);
+    c.ack_timeout = Duration::from_millis(800);
+    c.stop_timeout = Duration::from_millis(400);
+    c
+}
+
+/// A socat pty pair: the adapter opens `a`, the test plays firmware on `b`.
+pub struct PtyPair {
+    pub a: String,
+    pub b: String,
+    _child: ChildGuard,
+}
+
+impl PtyPair {
+    pub fn new() -> Self {
+        let mut child = Command::new("socat")
+            .args(["-d", "-d", "pty,raw,echo=0", "pty,raw,echo=0"])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("cannot start socat (scripts/setup.sh installs it)");
+        let stderr = child.stderr.take().expect("stderr");
+        let guard = ChildGuard(Some(child));
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            let mut r = BufReader::new(stderr);
+            let mut line = String::new();
+            while r.read_line(&mut line).unwrap_or(0) > 0 {
+                if let Some(i) = line.find("PTY is ") {
+                    let _ = tx.send(line[i + 7..].trim().to_string());
+                }
+                line.clear();
+            }
+        });
+        let a = rx
+            .recv_timeout(Duration::from_secs(5))
+            .expect("socat pty a");
+        let b = rx
+            .recv_timeout(Duration::from_secs(5))
+            .expect("socat pty b");
+        // socat is ready once both ends are announced.
+        std::thread::sleep(Duration::from_millis(50));
+        PtyPair {
+            a,
+            b,
+            _child: guard,
+        }
+    }
+}
+
+/// The test's side of the cable: a firmware it scripts line by line.
+pub struct Firmware {
+    port: serialport::TTYPort,
+    pending: Vec<u8>,
+}
+
+impl Firmware {
+    pub fn open(path: &str) -> Self {
+        let port = serialport::new(path, 115_200)
+            .timeout(Duration::from_millis(10))
+            .open_native()
+            .expect("open the firmware end");
+        Firmware {
+            port,
+            pending: Vec::new(),
+        }
+    }
+
+    /// The next line the host sent (without its `\n`), waiting at most `timeout`.
+    pub fn line(&mut self, timeout: Duration) -> Option<String> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(i) = self.pending.iter().position(|&b| b == b'\n') {
+                let line: Vec<u8> = self.pending.drain(..=i).collect();
+                return Some(String::from_utf8_lossy(&line[..line.len() - 1]).into_owned());
+            }
+            if Instant::now() >= deadline {
+                return None;
+            }
+            let mut buf = [0u8; 256];
+            match self.port.read(&mut buf) {
+                Ok(n) => self.pending.extend_from_slice(&buf[..n]),
+                Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {}
+                Err(e) => panic!("firmware read: {e}"),
+            }
+        }
+    }
+
+    /// The next line, which must come within a second.
+    pub fn expect_line(&mut self) -> String {
+        self.line(Duration::from_secs(1))
+            .expect("the host sent nothing within 1 s")
+    }
+
+    /// Writes raw bytes to the host.
+    pub fn send(&mut self, bytes: &[u8]) {
+        self.port.write_all(bytes).expect("firmware write");
+        self.port.flush().expect("firmware flush");
+    }
+
+    pub fn ok(&mut self) {
+        self.send(b"ok\n");
+    }
+}
+
+/// The test's own Marlin framing: `N<n> <cmd>*<xor of the bytes before *>`.
+pub fn framed(n: u64, cmd: &str) -> String {
+    let body = format!("N{n} {cmd}");
+    let cs = body.bytes().fold(0u8, |c, b| c ^ b);
+    format!("{body}*{cs}")
+}
