@@ -49,7 +49,9 @@ def build_printer(overrides, workdir):
     )
     data = os.path.join(workdir, "virtual_printer")
     os.makedirs(data, exist_ok=True)
-    return VirtualPrinter(plugin_settings, None, data_folder=data, read_timeout=0.05)
+    # The read timeout also caps how long one simulated move may sleep
+    # (longer ones are cut to whole timeouts): 1 s keeps moves honest.
+    return VirtualPrinter(plugin_settings, None, data_folder=data, read_timeout=1.0)
 
 
 def main():

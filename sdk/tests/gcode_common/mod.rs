@@ -86,8 +86,9 @@ impl VirtualPrinter {
         cmd.arg(repo().join("tests/peers/virtual_printer_pty.py"))
             .arg("--log")
             .arg(&log);
-        // Quiet by default: no idle "wait" lines unless a test asks.
-        let mut all = vec![("sendWait", "false")];
+        // Quiet by default: no idle "wait" lines, and none of the errors
+        // it scripts at lines 100-115, unless a test asks.
+        let mut all = vec![("sendWait", "false"), ("simulated_errors", "[]")];
         all.extend_from_slice(settings);
         for (k, v) in all {
             cmd.arg("--set").arg(format!("{k}={v}"));
@@ -129,6 +130,23 @@ impl VirtualPrinter {
             .filter(|l| !l.starts_with('#'))
             .map(str::to_string)
             .collect()
+    }
+
+    /// The received lines once `done` holds for them (the peer logs what
+    /// it reads a moment after the adapter wrote it), or at `timeout`.
+    pub fn received_when(
+        &self,
+        timeout: Duration,
+        done: impl Fn(&[String]) -> bool,
+    ) -> Vec<String> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let got = self.received();
+            if done(&got) || Instant::now() >= deadline {
+                return got;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
     }
 
     /// Kills the peer (the cable is pulled).

@@ -1,0 +1,376 @@
+//! The G-code gantry against OctoPrint's virtual printer (a separate
+//! Python process behind a pty): jogging and its lag, a full planner
+//! buffer, busy, resends, an unanswered line, a silent printer, a reset, a
+//! fatal error and a killed peer.
+//!
+//! The virtual printer runs moves at ten times their speed; `M220 S10`
+//! (a 10 % feed override) brings it back to real time.
+
+mod gcode_common;
+
+use std::time::{Duration, Instant};
+
+use gcode_common::{VirtualPrinter, test_config};
+use nalgebra::Vector3;
+use tactile::embodiment::gcode::{GcodeConfig, GcodeGantry, StopOutcome};
+use tactile::embodiment::{Command, Embodiment};
+use tactile::{EmbodimentFault, Error};
+
+/// The centre of the gantry3d box, printer millimetres.
+const CENTRE: &str = "G92 X110 Y110 Z100";
+
+fn config(vp: &VirtualPrinter, feed_override: u32) -> GcodeConfig {
+    let mut c = test_config(&vp.path);
+    c.init_commands = vec![CENTRE.into(), format!("M220 S{feed_override}")];
+    c
+}
+
+fn fault_of(e: &Error) -> EmbodimentFault {
+    match e {
+        Error::Embodiment { fault, .. } => *fault,
+        other => panic!("expected an embodiment error, got {other}"),
+    }
+}
+
+/// Commands `v(t)` every 10 ms for `seconds`; returns (t, ideal x, reported
+/// x, commanded x) samples, base frame, s and m.
+fn drive(
+    g: &mut GcodeGantry,
+    seconds: f64,
+    v: impl Fn(f64) -> Vector3<f64>,
+) -> Vec<(f64, f64, f64, f64)> {
+    let start = Instant::now();
+    let x0 = g.state().expect("state").position[0];
+    let mut ideal = x0;
+    let mut last = 0.0;
+    let mut out = Vec::new();
+    let origin_ns = tactile::clock::monotonic_ns();
+    while start.elapsed().as_secs_f64() < seconds {
+        let t = start.elapsed().as_secs_f64();
+        let vel = v(t);
+        ideal += vel[0] * (t - last);
+        last = t;
+        g.command(&Command::Velocity(vel)).expect("command");
+        let s = g.state().expect("state");
+        let ts = (s.time_ns as f64 - origin_ns as f64) * 1e-9;
+        out.push((ts, ideal, s.position[0], g.commanded_position()[0]));
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    out
+}
+
+#[test]
+fn jogging_follows_the_velocity_within_a_bounded_lag() {
+    let vp = VirtualPrinter::start(&[]);
+    let mut g = GcodeGantry::connect(config(&vp, 10)).expect("connect");
+    let p0 = g.state().expect("state").position;
+    assert!(
+        (p0 - Vector3::new(0.11, 0.11, 0.10)).norm() < 1e-9,
+        "{p0:?}"
+    );
+    // A sine of 10 mm amplitude and 2 s period: up to 31 mm/s.
+    let (a, w) = (0.010, std::f64::consts::PI);
+    let samples = drive(&mut g, 4.0, |t| {
+        Vector3::new(a * w * (w * t).cos(), 0.0, 0.0)
+    });
+    g.command(&Command::Velocity(Vector3::zeros()))
+        .expect("zero");
+    // Lag: the shift of the ideal path that best explains the reports.
+    let ideal_at = |t: f64| p0[0] + a * (w * t).sin();
+    let (mut best, mut best_err) = (0.0, f64::INFINITY);
+    for k in 0..=100 {
+        let lag = k as f64 * 0.005;
+        let used: Vec<_> = samples.iter().filter(|s| s.0 > 0.5).collect();
+        let err = used
+            .iter()
+            .map(|s| (s.2 - ideal_at(s.0 - lag)).powi(2))
+            .sum::<f64>()
+            / used.len() as f64;
+        if err < best_err {
+            (best, best_err) = (lag, err);
+        }
+    }
+    let rms_mm = best_err.sqrt() * 1e3;
+    // Per-sample lag where the path is steep (|v| > 60 % of its peak).
+    let mut lags: Vec<f64> = samples
+        .iter()
+        .filter(|s| s.0 > 0.5 && (w * s.0).cos().abs() > 0.6)
+        .map(|s| (ideal_at(s.0) - s.2) / (a * w * (w * s.0).cos()))
+        .collect();
+    lags.sort_by(f64::total_cmp);
+    let p = |q: f64| lags[((lags.len() - 1) as f64 * q) as usize];
+    eprintln!(
+        "gcode lag at 50 ms cadence, window 3: cross-correlation {:.0} ms (rms {:.2} mm after it); \
+         per-sample p50 {:.0} ms, p99 {:.0} ms; {} reports",
+        best * 1e3,
+        rms_mm,
+        p(0.5) * 1e3,
+        p(0.99) * 1e3,
+        g.reports()
+    );
+    assert!(best <= 0.25, "lag {best} s");
+    assert!(rms_mm < 1.0, "rms {rms_mm} mm");
+    // Hold still, and the report settles on exactly what was commanded.
+    std::thread::sleep(Duration::from_millis(400));
+    g.wait_reports(2, Duration::from_secs(2)).expect("reports");
+    let s = g.state().expect("state");
+    let c = g.commanded_position();
+    assert!((s.position - c).norm() < 2e-6, "{:?} vs {c:?}", s.position);
+    assert!((c - p0).norm() < 1e-3, "back near the start: {c:?}");
+    let st = g.stats();
+    assert!(st.moves > 50 && st.reports > 20, "{st:?}");
+    assert!(st.max_in_flight <= 3, "{st:?}");
+    assert!(g.fault().is_none());
+}
+
+#[test]
+fn a_full_planner_buffer_throttles_within_the_window() {
+    // Two-move buffer, moves at half the commanded speed: the printer
+    // cannot keep up, its buffer fills and its oks come late.
+    let vp = VirtualPrinter::start(&[("commandBuffer", "2")]);
+    let mut c = config(&vp, 5);
+    c.window = 3;
+    let mut g = GcodeGantry::connect(c).expect("connect");
+    let x0 = g.state().expect("state").position[0];
+    let samples = drive(&mut g, 2.0, |_| Vector3::new(0.02, 0.0, 0.0));
+    g.command(&Command::Velocity(Vector3::zeros()))
+        .expect("zero");
+    let st = g.stats();
+    assert!(g.fault().is_none(), "{:?}", g.fault());
+    assert_eq!(
+        st.max_in_flight, 3,
+        "the window fills but is never exceeded"
+    );
+    assert!(st.throttled_ticks >= 5, "{st:?}");
+    // Motion fell behind the command rather than queueing it: at most the
+    // window plus the buffer plus the move in progress, 1 mm each.
+    let backlog = samples.iter().map(|s| s.3 - s.2).fold(0.0f64, f64::max);
+    assert!(backlog <= 0.0065, "commanded ran {backlog} m ahead");
+    let moved = g.commanded_position()[0] - x0;
+    assert!(
+        moved > 0.010 && moved < 0.034,
+        "moved {moved} m of the 40 mm asked"
+    );
+}
+
+fn dwell(send_busy: bool) -> (GcodeGantry, VirtualPrinter) {
+    let settings: &[(&str, &str)] = if send_busy {
+        &[("sendBusy", "true"), ("busyInterval", "0.2")]
+    } else {
+        &[]
+    };
+    let vp = VirtualPrinter::start(settings);
+    let mut g = GcodeGantry::connect(config(&vp, 10)).expect("connect");
+    g.send_gcode("G4 P1500").expect("dwell");
+    let t = Instant::now();
+    while t.elapsed() < Duration::from_millis(2200) && g.fault().is_none() {
+        g.command(&Command::Velocity(Vector3::zeros())).ok();
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    (g, vp)
+}
+
+#[test]
+fn busy_lines_keep_a_long_command_alive() {
+    let (g, _vp) = dwell(true);
+    assert!(g.fault().is_none(), "{:?}", g.fault());
+    assert!(g.stats().busy >= 5, "{:?}", g.stats());
+}
+
+#[test]
+fn the_same_dwell_without_busy_times_out_and_ends_in_m112() {
+    let (g, vp) = dwell(false);
+    let e = g.fault().expect("1.5 s of silence > 0.8 s ack timeout");
+    assert_eq!(fault_of(&e), EmbodimentFault::Timeout, "{e}");
+    // The printer is still dwelling when M410 arrives, so M410 goes
+    // unanswered for longer than the 0.4 s stop timeout: M112.
+    assert_eq!(
+        g.wait_stopped(Duration::from_secs(3)),
+        Some(StopOutcome::EmergencyStopSent)
+    );
+    let is_m112 = |l: &String| l == "b'M112\\n'";
+    let got = vp.received_when(Duration::from_secs(2), |g| g.iter().any(is_m112));
+    let m410 = got.iter().position(|l| l.contains(" M410*")).expect("M410");
+    let m112 = got.iter().position(is_m112).expect("M112");
+    assert!(m410 < m112, "{got:?}");
+}
+
+#[test]
+fn the_printers_own_error_script_is_survived_until_a_line_goes_unanswered() {
+    // Its defaults: a resend at line 100, at 105 a resend that then
+    // swallows the next line unanswered, at 110 an error without a resend
+    // (the line is lost), at 115 a checksum resend.
+    let vp = VirtualPrinter::start(&[(
+        "simulated_errors",
+        r#"["100:resend","105:resend_with_timeout","110:missing_lineno","115:checksum_mismatch"]"#,
+    )]);
+    let mut c = config(&vp, 10);
+    c.poll_every = 1;
+    let mut g = GcodeGantry::connect(c).expect("connect");
+    let t = Instant::now();
+    let mut resends_before_fault = 0;
+    while g.fault().is_none() && t.elapsed() < Duration::from_secs(8) {
+        resends_before_fault = g.stats().resends;
+        let v = Vector3::new(0.005 * (t.elapsed().as_secs_f64() * 3.0).sin(), 0.0, 0.0);
+        let _ = g.command(&Command::Velocity(v));
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let e = g.fault().expect("a swallowed line is noticed");
+    assert!(
+        matches!(
+            fault_of(&e),
+            EmbodimentFault::Protocol | EmbodimentFault::Timeout
+        ),
+        "{e}"
+    );
+    assert!(resends_before_fault >= 1, "line 100's resend was answered");
+    assert!(g.stats().lines_sent >= 105, "{:?}", g.stats());
+    // The stop reaches it (its next swallowed line may be the M410 itself).
+    let outcome = g.wait_stopped(Duration::from_secs(2));
+    assert!(
+        matches!(
+            outcome,
+            Some(StopOutcome::QuickStopAnswered | StopOutcome::EmergencyStopSent)
+        ),
+        "{outcome:?}"
+    );
+    eprintln!(
+        "virtual printer error script: {e}; stop {outcome:?}; {:?}",
+        g.stats()
+    );
+}
+
+/// Polls while holding still, injects `fault`, then checks that the link
+/// resent and still tracks motion exactly.
+fn resend_case(fault: &str) {
+    let mut vp = VirtualPrinter::start(&[]);
+    let mut c = config(&vp, 10);
+    c.poll_every = 1;
+    let mut g = GcodeGantry::connect(c).expect("connect");
+    g.wait_reports(3, Duration::from_secs(2)).expect("polls");
+    vp.inject(fault);
+    let t = Instant::now();
+    while g.stats().resends == 0 && t.elapsed() < Duration::from_secs(2) {
+        g.command(&Command::Velocity(Vector3::zeros())).ok();
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(g.fault().is_none(), "{:?}", g.fault());
+    let st = g.stats();
+    assert_eq!(st.resends, 1, "{st:?}");
+    assert!(st.line_errors >= 1, "{st:?}");
+    // The printer saw one line number twice, in order.
+    let numbers: Vec<u64> = vp
+        .received()
+        .iter()
+        .filter_map(|l| l.strip_prefix("b'N")?.split(' ').next()?.parse().ok())
+        .collect();
+    let repeats = numbers.windows(2).filter(|w| w[1] <= w[0]).count();
+    assert_eq!(repeats, 1, "{numbers:?}");
+    // And motion still adds up exactly.
+    let before = g.commanded_position();
+    drive(&mut g, 0.5, |_| Vector3::new(0.0, 0.01, 0.0));
+    g.command(&Command::Velocity(Vector3::zeros()))
+        .expect("zero");
+    std::thread::sleep(Duration::from_millis(300));
+    g.wait_reports(2, Duration::from_secs(2)).expect("reports");
+    let (s, c) = (g.state().expect("state"), g.commanded_position());
+    assert!((c[1] - before[1] - 0.005).abs() < 0.0011, "{c:?}");
+    assert!((s.position - c).norm() < 2e-6, "{:?} vs {c:?}", s.position);
+}
+
+#[test]
+fn a_line_number_resend_is_answered_from_the_ring() {
+    resend_case("!!DEBUG:trigger_resend_lineno");
+}
+
+#[test]
+fn a_checksum_error_is_answered_from_the_ring() {
+    resend_case("!!DEBUG:trigger_resend_checksum");
+}
+
+/// Holds still while polling, injects `fault`; the fault that follows.
+fn fault_case(fault: &str) -> (GcodeGantry, VirtualPrinter, Error, Duration) {
+    let mut vp = VirtualPrinter::start(&[]);
+    let mut c = config(&vp, 10);
+    c.poll_every = 1;
+    let mut g = GcodeGantry::connect(c).expect("connect");
+    g.wait_reports(2, Duration::from_secs(2)).expect("polls");
+    let t = Instant::now();
+    vp.inject(fault);
+    while g.fault().is_none() && t.elapsed() < Duration::from_secs(3) {
+        let _ = g.command(&Command::Velocity(Vector3::zeros()));
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let e = g.fault().unwrap_or_else(|| panic!("{fault}: no fault"));
+    (g, vp, e, t.elapsed())
+}
+
+#[test]
+fn an_unanswered_line_times_out_and_stops_with_m410() {
+    let (mut g, vp, e, after) = fault_case("!!DEBUG:dont_answer");
+    assert_eq!(fault_of(&e), EmbodimentFault::Timeout, "{e}");
+    assert!(after >= Duration::from_millis(700), "{after:?}");
+    assert_eq!(
+        g.wait_stopped(Duration::from_secs(2)),
+        Some(StopOutcome::QuickStopAnswered)
+    );
+    let got = vp.received_when(Duration::from_secs(2), |g| {
+        g.iter().any(|l| l.contains(" M410*"))
+    });
+    assert!(got.iter().any(|l| l.contains(" M410*")), "{got:?}");
+    assert!(!got.iter().any(|l| l.contains("M112")), "{got:?}");
+    assert!(g.command(&Command::Velocity(Vector3::zeros())).is_err());
+    assert!(g.stop().is_ok(), "the stop was delivered");
+}
+
+#[test]
+fn a_silent_printer_gets_m112_after_m410() {
+    let (g, vp, e, _) = fault_case("!!DEBUG:go_awol");
+    assert_eq!(fault_of(&e), EmbodimentFault::Timeout, "{e}");
+    assert_eq!(
+        g.wait_stopped(Duration::from_secs(2)),
+        Some(StopOutcome::EmergencyStopSent)
+    );
+    let is_m112 = |l: &String| l == "b'M112\\n'";
+    let got = vp.received_when(Duration::from_secs(2), |g| g.iter().any(is_m112));
+    let m410 = got.iter().position(|l| l.contains(" M410*")).expect("M410");
+    let m112 = got.iter().position(is_m112).expect("M112");
+    assert!(m410 < m112, "{got:?}");
+}
+
+#[test]
+fn a_firmware_reset_mid_run_is_a_fault() {
+    let (_g, _vp, e, _) = fault_case("!!DEBUG:reset");
+    assert_eq!(fault_of(&e), EmbodimentFault::Firmware, "{e}");
+    assert!(e.to_string().contains("restarted"), "{e}");
+}
+
+#[test]
+fn a_fatal_firmware_error_is_a_fault() {
+    let (_g, _vp, e, _) = fault_case("!!DEBUG:trigger_fatal_error_marlin");
+    assert_eq!(fault_of(&e), EmbodimentFault::Firmware, "{e}");
+}
+
+#[test]
+fn a_killed_peer_stops_the_controller_and_nothing_hangs() {
+    let mut vp = VirtualPrinter::start(&[]);
+    let mut g = GcodeGantry::connect(config(&vp, 10)).expect("connect");
+    drive(&mut g, 0.3, |_| Vector3::new(0.01, 0.0, 0.0));
+    vp.kill();
+    let t = Instant::now();
+    let mut err = None;
+    while t.elapsed() < Duration::from_secs(2) {
+        if let Err(e) = g.command(&Command::Velocity(Vector3::new(0.01, 0.0, 0.0))) {
+            err = Some(e);
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let e = err.expect("the controller is told");
+    assert_eq!(fault_of(&e), EmbodimentFault::Connection, "{e}");
+    assert!(t.elapsed() < Duration::from_secs(1), "{:?}", t.elapsed());
+    assert!(g.state().is_err());
+    let t = Instant::now();
+    drop(g);
+    assert!(t.elapsed() < Duration::from_secs(1));
+}
