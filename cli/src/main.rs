@@ -4,6 +4,7 @@
 mod bench;
 mod demo;
 mod eval;
+mod gantry;
 mod hhd;
 mod metrics;
 mod output;
@@ -37,6 +38,7 @@ enum Command {
     Record(record::RecordArgs),
     Replay(record::ReplayArgs),
     Eval(eval::Args),
+    Gantry(gantry::Args),
 }
 
 fn main() -> ExitCode {
@@ -52,6 +54,7 @@ fn main() -> ExitCode {
         Command::Record(args) => record::record(&args),
         Command::Replay(args) => record::replay(&args),
         Command::Eval(args) => eval::run(&args),
+        Command::Gantry(args) => gantry::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,15 +1,18 @@
-//! `tactile run`: a closed-loop run in the simulated world.
+//! `tactile run`: a closed-loop run in the simulated world, on a simulated
+//! robot or on a G-code gantry.
 
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use nalgebra::Vector3;
 use serde::Serialize;
+use tactile::embodiment::gcode::{GcodeConfig, GcodeGantry};
 use tactile::embodiment::profiles::Profile;
 use tactile::perception::{Mode, PipelineConfig};
 use tactile::policy::{OnnxOptions, OnnxPolicy};
 use tactile::sim::{
     Fault, GoalSeeking, Operator, RunReport, WorldConfig, reference_policy_model, run_closed_loop,
+    run_closed_loop_on,
 };
 
 use crate::output::{print_json, print_text};
@@ -24,8 +27,11 @@ use crate::output::{print_json, print_text};
 #[derive(clap::Args)]
 pub struct Args {
     /// The robot: `sim:PROFILE` with PROFILE one of panda, gantry3d,
-    /// lbr_med, duaro1, lbr_med_viscous.
-    #[arg(long, value_name = "sim:PROFILE")]
+    /// lbr_med, duaro1, lbr_med_viscous; or a real G-code gantry (Marlin),
+    /// `gcode:PORT[,baud=B][,window=W][,cadence_ms=C]`, run in real time
+    /// with the gantry3d profile's box and grasp: the simulated operator
+    /// and sensors take the position the gantry reports (M114).
+    #[arg(long, value_name = "sim:PROFILE|gcode:PORT")]
     embodiment: String,
     /// The policy model (ONNX); its metadata picks the representation.
     #[arg(long, value_name = "MODEL.onnx")]
@@ -92,8 +98,42 @@ pub(crate) fn sim_profile(spec: &str) -> Result<Profile> {
     Ok(Profile::by_name(name)?)
 }
 
+/// The adapter's configuration from `gcode:PORT[,baud=B][,window=W][,cadence_ms=C]`.
+pub(crate) fn gcode_config(spec: &str) -> Result<Option<GcodeConfig>> {
+    let Some(rest) = spec.strip_prefix("gcode:") else {
+        return Ok(None);
+    };
+    let mut parts = rest.split(',');
+    let port = parts.next().filter(|p| !p.is_empty()).with_context(|| {
+        format!("--embodiment {spec:?}: expected gcode:PORT[,baud=B][,window=W][,cadence_ms=C]")
+    })?;
+    let mut config = GcodeConfig::gantry3d(port);
+    for opt in parts {
+        let (key, value) = opt
+            .split_once('=')
+            .with_context(|| format!("--embodiment {spec:?}: {opt:?} is not KEY=VALUE"))?;
+        let number = || -> Result<u64> {
+            value.parse().with_context(|| {
+                format!("--embodiment {spec:?}: {key}={value:?} is not a whole number")
+            })
+        };
+        match key {
+            "baud" => config.baud = u32::try_from(number()?).context("baud")?,
+            "window" => config.window = number()? as usize,
+            "cadence_ms" => config.cadence = std::time::Duration::from_millis(number()?),
+            _ => bail!("--embodiment {spec:?}: unknown option {key:?} (baud, window, cadence_ms)"),
+        }
+    }
+    config.validate()?;
+    Ok(Some(config))
+}
+
 pub fn run(args: &Args) -> Result<()> {
-    let profile = sim_profile(&args.embodiment)?;
+    let gcode = gcode_config(&args.embodiment)?;
+    let profile = match gcode {
+        Some(_) => Profile::by_name("gantry3d")?,
+        None => sim_profile(&args.embodiment)?,
+    };
     if !(args.seconds.is_finite() && args.seconds > 0.0 && args.seconds <= 3600.0) {
         bail!("--seconds {}: must be in (0, 3600]", args.seconds);
     }
@@ -150,7 +190,16 @@ pub fn run(args: &Args) -> Result<()> {
     let mut config = WorldConfig::new(profile, operator, pipeline);
     config.seed = args.seed;
     config.faults = faults;
-    let report = run_closed_loop(config, policy, args.seconds).context("closed-loop run")?;
+    let report = match gcode {
+        Some(gcode) => {
+            let port = gcode.port.clone();
+            let mut gantry =
+                GcodeGantry::connect(gcode).with_context(|| format!("connecting to {port}"))?;
+            run_closed_loop_on(config, policy, args.seconds, &mut gantry)
+                .context("closed-loop run on the gantry")?
+        }
+        None => run_closed_loop(config, policy, args.seconds).context("closed-loop run")?,
+    };
     if args.json {
         return print_json(&Output {
             report: &report,

@@ -83,6 +83,17 @@ impl SimEmbodiment {
         (self.commands, self.stops)
     }
 
+    /// Mirrors a real robot: takes its reported position and velocity as
+    /// this robot's (a kinematic twin for the simulated world around a real
+    /// robot; pending commands are dropped, the real robot has them).
+    pub fn follow(&mut self, position: Vector3<f64>, velocity: Vector3<f64>) {
+        self.in_transit.clear();
+        self.position = position;
+        self.velocity = velocity;
+        self.setpoint = position;
+        self.velocity_setpoint = Vector3::zeros();
+    }
+
     /// Advances the simulation by `dt` seconds with `external_force` (N,
     /// base frame) on the tool. Only the viscous robot moves under force;
     /// the position-controlled students are rigid to it.

@@ -293,6 +293,24 @@ impl World {
         self.operator.released()
     }
 
+    /// Advances the world by one physics step around a real robot whose
+    /// latest report is `state`: the simulated robot mirrors it
+    /// ([`SimEmbodiment::follow`]), the operator pushes against where it
+    /// is, and the object's inertia follows its reported velocity.
+    pub fn step_following(&mut self, state: &crate::embodiment::EmbodimentState) -> Result<()> {
+        let dt = self.config.physics_dt_s;
+        self.robot.follow(state.position, state.velocity);
+        self.human_force =
+            self.operator
+                .force(dt, &state.position, &state.velocity, &state.tool_to_base);
+        let v = state.velocity;
+        let k = (dt / OBJECT_COUPLING_TAU_S).min(1.0);
+        self.acceleration += ((v - self.last_velocity) / dt - self.acceleration) * k;
+        self.last_velocity = v;
+        self.time_ns += (dt * 1e9).round() as u64;
+        Ok(())
+    }
+
     /// Advances physics by one step.
     pub fn step(&mut self) -> Result<()> {
         let dt = self.config.physics_dt_s;
@@ -448,6 +466,171 @@ pub fn run_closed_loop_recorded<P: Policy>(
         missed_deadlines: missed,
         start_position: start.into(),
         final_position: world.robot.state()?.position.into(),
+        max_speed,
+        max_accel,
+        max_jerk,
+        left_workspace,
+        tick_p50_us: telemetry.command.p50_us,
+        tick_p99_us: telemetry.command.p99_us,
+        perception_p50_us: telemetry.perception.p50_us,
+        policy_p50_us: telemetry.policy.p50_us,
+        operator_released: world.operator.released(),
+        faults: faults
+            .iter()
+            .zip(stopped_at)
+            .map(|(f, s)| FaultReport {
+                kind: f.kind,
+                at_s: f.at_s,
+                stopped_within_ms: s,
+            })
+            .collect(),
+        samples,
+    })
+}
+
+/// As [`run_closed_loop`], with a real robot in real time: the operator, the
+/// object and the synthetic sensors are simulated, `robot` moves. The
+/// world's robot is a kinematic twin of `robot` (the profile in `config`
+/// gives the grasp and the sensors' mounting): every physics step it takes
+/// the position and velocity `robot` last reported, so the operator pushes
+/// against where the real tool is and the fingers feel the object's inertia
+/// from its reported motion. World time is paced to the wall clock; when
+/// perception is slower than real time the world runs behind (counted in
+/// `missed_deadlines`) rather than skipping frames.
+///
+/// The run starts where `robot` is (it must be inside its workspace) and
+/// ends with `robot` stopped, also on error.
+///
+/// Errors: the controller cannot be built; `robot` faults or refuses a
+/// command ([`crate::ErrorKind::Embodiment`] and others), after it was
+/// stopped.
+pub fn run_closed_loop_on<P: Policy>(
+    mut config: WorldConfig,
+    policy: P,
+    seconds: f64,
+    robot: &mut dyn Embodiment,
+) -> Result<RunReport> {
+    if !(seconds.is_finite() && seconds > 0.0) {
+        return Err(Error::invalid(
+            "seconds",
+            format!("{seconds} must be positive"),
+        ));
+    }
+    let first = robot.state()?;
+    config.start = Some(first.position);
+    config.profile.workspace = robot.workspace();
+    config.profile.rate_hz = robot.capabilities().rate_hz;
+    config.profile.tool_to_base = first.tool_to_base;
+    let faults = config.faults.clone();
+    let shaping = config.shaping;
+    let pipeline = config.pipeline;
+    let mut world = World::new(config)?;
+    let mut controller = TactileCompliance::new(pipeline, policy, shaping, robot)?;
+    let result = run_on(&mut world, &mut controller, seconds, robot, &faults);
+    let stopped = controller.command.stop(robot);
+    let report = result?;
+    stopped?;
+    Ok(report)
+}
+
+fn run_on<P: Policy>(
+    world: &mut World,
+    controller: &mut TactileCompliance<P>,
+    seconds: f64,
+    robot: &mut dyn Embodiment,
+    faults: &[Fault],
+) -> Result<RunReport> {
+    let (rows, cols) = (
+        world.config.pipeline.image_rows,
+        world.config.pipeline.image_cols,
+    );
+    let mut pair = FramePair {
+        left: Frame::blank(SensorId::Left, rows, cols),
+        right: Frame::blank(SensorId::Right, rows, cols),
+    };
+    // Tare on the grasp before anyone pushes.
+    let first = robot.state()?;
+    world.read_frames(&mut pair)?;
+    controller.tare(&pair)?;
+    let start = first.position;
+    let rate_hz = robot.capabilities().rate_hz;
+    let cmd_period_ns = (1e9 / rate_hz).round() as u64;
+    let dt_cmd = cmd_period_ns as f64 * 1e-9;
+    let end_ns = world.time_ns + (seconds * 1e9).round() as u64;
+    let t0_ns = world.time_ns;
+    let wall = std::time::Instant::now();
+    let mut next_cmd_ns = world.time_ns;
+    let (mut max_speed, mut max_accel, mut max_jerk) = (0.0f64, 0.0f64, 0.0f64);
+    let (mut prev_v, mut prev_a): (Option<Vector3<f64>>, Option<Vector3<f64>>) = (None, None);
+    let mut left_workspace = false;
+    let (mut missed, mut frames) = (0u64, 0u64);
+    let mut samples = Vec::with_capacity((seconds * rate_hz) as usize + 2);
+    let mut stopped_at: Vec<Option<f64>> = vec![None; faults.len()];
+    let workspace = robot.workspace();
+    let mut state = first;
+    while world.time_ns < end_ns {
+        let now = world.time_ns;
+        let t_s = (now - t0_ns) as f64 * 1e-9;
+        // Real time: the world does not run ahead of the wall clock.
+        let ahead = t_s - wall.elapsed().as_secs_f64();
+        if ahead > 0.002 {
+            std::thread::sleep(std::time::Duration::from_secs_f64(ahead));
+        }
+        let stale = faults
+            .iter()
+            .any(|f| f.kind == FaultKind::StaleSensor && t_s >= f.at_s);
+        if now >= world.next_frame_ns() && !stale {
+            world.read_frames(&mut pair)?;
+            controller.perceive(&pair);
+            frames += 1;
+        }
+        if now >= next_cmd_ns {
+            if -ahead > dt_cmd {
+                // A command period behind the wall clock.
+                missed += 1;
+            }
+            let report = controller.command_step(now, robot)?;
+            let v = report.velocity;
+            max_speed = max_speed.max(v.norm());
+            if let Some(pv) = prev_v {
+                let a = (v - pv) / dt_cmd;
+                max_accel = max_accel.max(a.norm());
+                if let Some(pa) = prev_a {
+                    max_jerk = max_jerk.max(((a - pa) / dt_cmd).norm());
+                }
+                prev_a = Some(a);
+            }
+            prev_v = Some(v);
+            if !workspace.contains(&report.position, 1e-9) {
+                left_workspace = true;
+            }
+            for (k, f) in faults.iter().enumerate() {
+                if stopped_at[k].is_none() && t_s >= f.at_s && v.norm() == 0.0 {
+                    stopped_at[k] = Some((t_s - f.at_s) * 1e3);
+                }
+            }
+            state = robot.state()?;
+            samples.push(Sample {
+                t_s,
+                velocity: v.into(),
+                commanded: report.position.into(),
+                position: state.position.into(),
+                human_force: world.human_force.into(),
+                hold: report.hold,
+            });
+            next_cmd_ns += cmd_period_ns;
+        }
+        world.step_following(&state)?;
+    }
+    let telemetry = controller.telemetry();
+    Ok(RunReport {
+        embodiment: robot.name().to_string(),
+        seconds,
+        ticks: controller.command.ticks(),
+        frames,
+        missed_deadlines: missed,
+        start_position: start.into(),
+        final_position: robot.state()?.position.into(),
         max_speed,
         max_accel,
         max_jerk,
