@@ -1129,21 +1129,17 @@ impl Link {
                         }
                     }
                 }
-                Phase::Starting => {
-                    if now - start > self.config.connect_timeout {
-                        self.fault(
-                            EmbodimentFault::Timeout,
-                            format!(
-                                "no starting position within {:?}",
-                                self.config.connect_timeout
-                            ),
-                        );
-                    }
+                Phase::Starting if now - start > self.config.connect_timeout => {
+                    self.fault(
+                        EmbodimentFault::Timeout,
+                        format!(
+                            "no starting position within {:?}",
+                            self.config.connect_timeout
+                        ),
+                    );
                 }
-                Phase::Stopping => {
-                    if now - self.phase_since > self.config.stop_timeout {
-                        self.emergency_stop();
-                    }
+                Phase::Stopping if now - self.phase_since > self.config.stop_timeout => {
+                    self.emergency_stop();
                 }
                 _ => {}
             }
@@ -1207,7 +1203,7 @@ impl Link {
         self.text.clear();
         let _ = write!(self.text, "N{line} {command}");
         let cs = checksum(self.text.as_bytes());
-        let _ = write!(self.text, "*{cs}\n");
+        let _ = writeln!(self.text, "*{cs}");
         let r = write_all(&mut self.port, self.text.as_bytes());
         if let Err(e) = r {
             self.fault(
@@ -1331,14 +1327,12 @@ impl Link {
     /// backlog (`jog`) or sends it, and books it.
     fn queue_move(&mut self, mut um: [i64; 3], feed_mm_min: f64, jog: bool) -> bool {
         let mut clamped = false;
-        for a in 0..3 {
-            let cur = self.commanded_um[a];
-            let (lo, hi) = self.box_um[a];
-            let target = (cur + um[a]).clamp(cur.min(lo), cur.max(hi));
-            if target != cur + um[a] {
+        for ((d, &cur), &(lo, hi)) in um.iter_mut().zip(&self.commanded_um).zip(&self.box_um) {
+            let target = (cur + *d).clamp(cur.min(lo), cur.max(hi));
+            if target != cur + *d {
                 clamped = true;
             }
-            um[a] = target - cur;
+            *d = target - cur;
         }
         if clamped {
             self.stats.clamped_moves += 1;
@@ -1362,8 +1356,8 @@ impl Link {
         } else if self.send(Kind::Move, &cmd).is_err() {
             return false;
         }
-        for a in 0..3 {
-            self.commanded_um[a] += um[a];
+        for (c, d) in self.commanded_um.iter_mut().zip(um) {
+            *c += d;
         }
         self.stats.moves += 1;
         true
