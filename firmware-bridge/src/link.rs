@@ -5,8 +5,10 @@
 //! (Expedited Forwarding, IP TOS byte 0xB8) so switches that honour it
 //! queue set-points ahead of bulk traffic; a small receive buffer so a
 //! stalled reader finds a few recent datagrams rather than seconds of old
-//! ones; non-blocking (the host's control loop never waits on the network)
-//! or, for a receiver that owns its loop, a short read timeout.
+//! ones; non-blocking (the host's control loop never waits on the network).
+//! A receiver that owns its loop waits with [`UdpLink::wait_readable`]
+//! (`poll(2)` with a high-resolution timeout: `SO_RCVTIMEO` is rounded up
+//! to the kernel's tick, 4 ms here, which would make a 1 ms loop a 4 ms one).
 //!
 //! Datagrams from addresses not on the allow-list are dropped and counted
 //! before anything decodes them.
@@ -48,8 +50,6 @@ pub struct LinkConfig {
     /// Receive buffer asked of the kernel, bytes (Linux doubles it and
     /// enforces a minimum of about 2 KiB).
     pub recv_buffer: usize,
-    /// `None`: non-blocking. `Some(t)`: [`UdpLink::recv`] waits up to `t`.
-    pub wait: Option<Duration>,
 }
 
 impl LinkConfig {
@@ -60,7 +60,6 @@ impl LinkConfig {
             bind,
             allow,
             recv_buffer: 4096,
-            wait: None,
         }
     }
 }
@@ -105,14 +104,9 @@ impl UdpLink {
         socket
             .set_recv_buffer_size(config.recv_buffer)
             .map_err(io("set receive buffer"))?;
-        match config.wait {
-            None => socket
-                .set_nonblocking(true)
-                .map_err(io("set non-blocking"))?,
-            Some(t) => socket
-                .set_read_timeout(Some(t.max(Duration::from_micros(1))))
-                .map_err(io("set read timeout"))?,
-        }
+        socket
+            .set_nonblocking(true)
+            .map_err(io("set non-blocking"))?;
         socket.bind(&SockAddr::from(addr)).map_err(io("bind"))?;
         let socket: UdpSocket = socket.into();
         let local = socket.local_addr().map_err(io("local address"))?;
@@ -171,8 +165,19 @@ impl UdpLink {
         }
     }
 
+    /// Waits up to `timeout` for a datagram to read; whether one is there.
+    pub fn wait_readable(&self, timeout: Duration) -> bool {
+        use rustix::event::{PollFd, PollFlags, Timespec, poll};
+        let ts = Timespec {
+            tv_sec: timeout.as_secs() as _,
+            tv_nsec: timeout.subsec_nanos() as _,
+        };
+        let mut fds = [PollFd::new(&self.socket, PollFlags::IN)];
+        matches!(poll(&mut fds, Some(&ts)), Ok(n) if n > 0)
+    }
+
     /// The next datagram from an allowed peer, or `None` if there is none
-    /// now (non-blocking) or within the wait. Datagrams from anyone else
+    /// now (the socket is non-blocking). Datagrams from anyone else
     /// are dropped and counted on the way. A datagram longer than `buf` is
     /// truncated to it (so give one byte more than the longest message, and
     /// decode refuses it by its length).

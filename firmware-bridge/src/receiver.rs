@@ -380,6 +380,17 @@ impl Receiver {
         std::array::from_fn(|i| p[i].clamp(l.min[i], l.max[i]))
     }
 
+    /// How long to wait at `now_ns` before the next [`Receiver::step`]: a
+    /// tick, or less if the watchdog's deadline comes first.
+    pub fn next_wake(&self, now_ns: u64) -> Duration {
+        let tick = self.config.tick;
+        if self.state != ReceiverState::Running {
+            return tick;
+        }
+        let deadline = self.last_valid_ns + self.config.watchdog.as_nanos() as u64 + 1;
+        tick.min(Duration::from_nanos(deadline.saturating_sub(now_ns)))
+    }
+
     /// Advances the axes to `now_ns` and runs the watchdog. Returns `true`
     /// when the watchdog tripped now (the caller tells the host).
     pub fn step(&mut self, now_ns: u64) -> bool {
@@ -469,6 +480,13 @@ pub fn session_id() -> u32 {
     (mixed as u32) | 1
 }
 
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    match m.lock() {
+        Ok(g) => g,
+        Err(p) => p.into_inner(),
+    }
+}
+
 #[derive(Debug)]
 struct Shared {
     snapshot: Snapshot,
@@ -489,9 +507,7 @@ impl ReceiverHandle {
     ///
     /// Errors: the socket cannot be made or bound.
     pub fn spawn(config: ReceiverConfig) -> Result<Self, LinkError> {
-        let mut link_config = LinkConfig::new(config.listen, config.allow.clone());
-        link_config.wait = Some(config.tick);
-        let mut link = UdpLink::bind(&link_config)?;
+        let mut link = UdpLink::bind(&LinkConfig::new(config.listen, config.allow.clone()))?;
         let addr = link.local_addr();
         let record = config.record;
         let mut receiver = Receiver::new(config);
@@ -509,24 +525,47 @@ impl ReceiverHandle {
                 let mut peer: Option<SocketAddr> = None;
                 let mut applied = None;
                 while !stop.load(Ordering::Relaxed) {
-                    let got = link.recv(&mut buf);
-                    let now = monotonic_ns();
+                    // Wake for a datagram, the next tick, or the watchdog's
+                    // deadline, whichever is first.
+                    let wait = receiver.next_wake(monotonic_ns());
+                    link.wait_readable(wait);
                     let mut reply = None;
-                    match got {
-                        Ok(Some((n, from))) => {
-                            if receiver.handle(&buf[..n], now, &mut applied) == Outcome::Accepted {
-                                peer = Some(from);
-                                reply = Some(from);
+                    loop {
+                        match link.recv(&mut buf) {
+                            Ok(Some((n, from))) => {
+                                let now = monotonic_ns();
+                                receiver.step(now);
+                                if receiver.handle(&buf[..n], now, &mut applied)
+                                    == Outcome::Accepted
+                                {
+                                    peer = Some(from);
+                                    reply = Some(from);
+                                }
+                                if let Some(a) = applied.take() {
+                                    let mut sh = lock(&s);
+                                    if sh.applied.len() < record {
+                                        sh.applied.push(a);
+                                    }
+                                }
+                                // Answer each accepted message at once.
+                                if let Some(to) = reply.take() {
+                                    let n = receiver.status(now, &mut out);
+                                    if matches!(link.send_to(&out[..n], to), Ok(true)) {
+                                        receiver.counters.statuses += 1;
+                                    }
+                                }
+                            }
+                            Ok(None) => break,
+                            Err(_) => {
+                                receiver.counters.io_errors += 1;
+                                std::thread::sleep(receiver.config.tick);
+                                break;
                             }
                         }
-                        Ok(None) => {}
-                        Err(_) => {
-                            receiver.counters.io_errors += 1;
-                            std::thread::sleep(receiver.config.tick);
-                        }
                     }
+                    let now = monotonic_ns();
                     if receiver.step(now) {
-                        reply = reply.or(peer);
+                        reply = peer;
                     }
                     if let Some(to) = reply {
                         let n = receiver.status(now, &mut out);
@@ -535,16 +574,7 @@ impl ReceiverHandle {
                         }
                     }
                     receiver.counters.foreign = link.counters().foreign;
-                    let mut sh = match s.lock() {
-                        Ok(g) => g,
-                        Err(p) => p.into_inner(),
-                    };
-                    sh.snapshot = receiver.snapshot(now);
-                    if let Some(a) = applied.take() {
-                        if sh.applied.len() < record {
-                            sh.applied.push(a);
-                        }
-                    }
+                    lock(&s).snapshot = receiver.snapshot(now);
                 }
             })
             .map_err(|source| LinkError::Io {
@@ -566,10 +596,7 @@ impl ReceiverHandle {
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, Shared> {
-        match self.shared.lock() {
-            Ok(g) => g,
-            Err(p) => p.into_inner(),
-        }
+        lock(&self.shared)
     }
 
     /// Its state now (as of its last loop, at most one tick ago).

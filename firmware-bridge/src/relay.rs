@@ -127,6 +127,16 @@ impl Relay {
                 let mut buf = [0u8; 2048];
                 while !s.load(Ordering::Relaxed) {
                     let mut idle = true;
+                    // Release held datagrams once the hold ends, ahead of
+                    // anything that comes in after it.
+                    for (d, to_receiver) in [(0, true), (1, false)] {
+                        if !c.hold[d].load(Ordering::Relaxed) {
+                            let (go, keep): (Vec<_>, Vec<_>) =
+                                held.drain(..).partition(|p| p.to_receiver == to_receiver);
+                            held = keep;
+                            pending.extend(go);
+                        }
+                    }
                     for to_receiver in [true, false] {
                         let (sock, faults, d) = if to_receiver {
                             (&a, &to_receiver_faults, 0)
@@ -197,20 +207,11 @@ impl Relay {
                             }
                         }
                         if let Some(b) = now {
-                            pending.push_front(Pending {
+                            pending.push_back(Pending {
                                 due: Instant::now(),
                                 to_receiver,
                                 bytes: b,
                             });
-                        }
-                    }
-                    // Release held datagrams once the hold ends.
-                    for (d, to_receiver) in [(0, true), (1, false)] {
-                        if !c.hold[d].load(Ordering::Relaxed) {
-                            let (go, keep): (Vec<_>, Vec<_>) =
-                                held.drain(..).partition(|p| p.to_receiver == to_receiver);
-                            held = keep;
-                            pending.extend(go);
                         }
                     }
                     let now = Instant::now();

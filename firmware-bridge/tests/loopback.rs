@@ -1,0 +1,342 @@
+//! The bridge end to end on 127.0.0.1 through real UDP sockets: the host,
+//! the reference receiver, and between them (where faults are wanted) the
+//! seeded lossy relay.
+//!
+//! The receiver records every set-point it applies; each one is checked
+//! against what the host sent under that sequence number, for sequence
+//! monotonicity, and for its true age (host and receiver share
+//! `CLOCK_MONOTONIC` here).
+
+use std::collections::HashMap;
+use std::net::{SocketAddr, UdpSocket};
+use std::time::Duration;
+
+use tactile_firmware_bridge::clock::monotonic_ns;
+use tactile_firmware_bridge::host::{BridgeHost, HostConfig, LinkState};
+use tactile_firmware_bridge::receiver::{Applied, ReceiverConfig, ReceiverHandle};
+use tactile_firmware_bridge::relay::{Direction, Faults, Relay};
+use tactile_firmware_bridge::wire::*;
+
+fn loopback() -> SocketAddr {
+    "127.0.0.1:0".parse().unwrap()
+}
+
+fn receiver(allow: Option<SocketAddr>) -> ReceiverHandle {
+    let mut c = ReceiverConfig::new(loopback());
+    c.record = 100_000;
+    if let Some(a) = allow {
+        c.allow = vec![a];
+    }
+    ReceiverHandle::spawn(c).expect("receiver on loopback")
+}
+
+fn host(peer: SocketAddr) -> BridgeHost {
+    BridgeHost::bind(HostConfig::new(peer)).expect("host on loopback")
+}
+
+/// The set-point of tick `k`: every tick a different value.
+fn velocity(k: u64) -> SetPoint {
+    SetPoint {
+        kind: SetPointKind::Velocity,
+        value: [0.05, 0.001 * (k % 7) as f64, -0.0001 * k as f64 / 100.0],
+    }
+}
+
+/// Streams `ticks` set-points every `period`, polling before each; returns
+/// what was sent under each sequence number.
+fn stream(
+    host: &mut BridgeHost,
+    ticks: u64,
+    period: Duration,
+    set_point: impl Fn(u64) -> SetPoint,
+) -> HashMap<u64, (u64, SetPoint)> {
+    let mut sent = HashMap::new();
+    let start = monotonic_ns();
+    for k in 0..ticks {
+        let due = start + k * period.as_nanos() as u64;
+        while monotonic_ns() < due {
+            std::thread::sleep(Duration::from_micros(100));
+        }
+        host.poll().expect("poll");
+        let sp = set_point(k);
+        let h = host.send_set_point(sp).expect("send");
+        sent.insert(h.sequence, (h.timestamp_ns, sp));
+    }
+    sent
+}
+
+/// Every applied set-point is one the host sent, with its value, in
+/// increasing sequence order, and not older than the max age (plus the
+/// estimator's floor, the fastest packet's latency).
+fn check_applied(applied: &[Applied], sent: &HashMap<u64, (u64, SetPoint)>, max_age: Duration) {
+    let mut last = 0;
+    for a in applied {
+        let (ts, sp) = sent
+            .get(&a.header.sequence)
+            .unwrap_or_else(|| panic!("applied a set-point never sent: {a:?}"));
+        assert_eq!(a.header.timestamp_ns, *ts, "{a:?}");
+        assert_eq!(a.set_point, *sp, "applied a different value: {a:?}");
+        assert!(a.header.sequence > last, "sequence went back: {a:?}");
+        last = a.header.sequence;
+        let true_age = a.applied_ns - a.header.timestamp_ns;
+        assert!(
+            true_age <= max_age.as_nanos() as u64 + 1_000_000,
+            "applied a {true_age} ns old set-point"
+        );
+        assert!(a.estimated_age_ns <= max_age.as_nanos() as u64);
+    }
+}
+
+#[test]
+fn normal_streaming_applies_every_set_point_and_reports_position() {
+    let rx = receiver(None);
+    let mut host = host(rx.local_addr());
+    assert_eq!(host.link().tos().unwrap(), 0xB8, "DSCP EF");
+    host.wait_for_status(Duration::from_secs(2), Duration::from_millis(10))
+        .expect("handshake");
+    assert_eq!(host.link_state(), LinkState::Up);
+    let sent = stream(&mut host, 200, Duration::from_millis(2), velocity);
+    std::thread::sleep(Duration::from_millis(5));
+    host.poll().unwrap();
+    let applied = rx.applied();
+    check_applied(&applied, &sent, Duration::from_millis(25));
+    // Loopback is lossless unless the receiver was descheduled for long.
+    assert!(applied.len() >= 190, "applied {} of 200", applied.len());
+    let status = host.latest().unwrap().status;
+    assert_eq!(status.applied_sequence, *sent.keys().max().unwrap());
+    assert_eq!(status.state, ReceiverState::Running);
+    // 0.05 m/s along x for 0.4 s, less the 10 ms ramp at 5 m/s².
+    let x = rx.snapshot().position[0];
+    assert!((0.017..0.023).contains(&x), "x = {x}");
+    let snap = rx.shutdown();
+    assert_eq!(snap.counters.rejected(), 0);
+    assert_eq!(snap.counters.foreign, 0);
+}
+
+#[test]
+fn loss_duplication_reordering_and_corruption_never_apply_a_bad_set_point() {
+    let faults = Faults {
+        drop: 0.1,
+        duplicate: 0.1,
+        reorder: 0.1,
+        corrupt: 0.1,
+        reorder_delay: Duration::from_millis(3),
+    };
+    let rx_probe = receiver(None);
+    let relay = Relay::spawn(rx_probe.local_addr(), faults, faults, 7).unwrap();
+    let mut host = host(relay.host_side());
+    host.wait_for_status(Duration::from_secs(2), Duration::from_millis(10))
+        .expect("handshake through the relay");
+    let sent = stream(&mut host, 1000, Duration::from_millis(1), velocity);
+    std::thread::sleep(Duration::from_millis(10));
+    host.poll().unwrap();
+    let applied = rx_probe.applied();
+    check_applied(&applied, &sent, Duration::from_millis(25));
+    let r = relay.counters().to_receiver;
+    let c = rx_probe.shutdown().counters;
+    eprintln!(
+        "relay to receiver {r:?}\nreceiver {c:?}\nhost {:?}",
+        host.counters()
+    );
+    assert!(r.dropped > 50 && r.duplicated > 50 && r.delayed > 50 && r.corrupted > 50);
+    // Every corrupted datagram was refused by its CRC or its format.
+    assert_eq!(c.rejected_crc + c.rejected_format, r.corrupted);
+    assert!(c.rejected_crc > 0);
+    // Each duplicate refused by its sequence; delayed ones mostly too.
+    assert!(c.rejected_sequence >= r.duplicated, "{c:?} {r:?}");
+    assert!(c.rejected_sequence <= r.duplicated + r.delayed);
+    // Everything that arrived is accounted for.
+    assert_eq!(
+        c.received,
+        c.applied + c.heartbeats + c.stops + c.rejected()
+    );
+    assert_eq!(c.applied as usize, applied.len());
+    assert!(applied.len() > 600, "{} applied", applied.len());
+    // The host refused corrupted and out-of-order statuses.
+    let h = host.counters();
+    let back = relay.counters().to_host;
+    assert_eq!(h.rejected_decode, back.corrupted);
+    assert!(h.rejected_sequence >= back.duplicated);
+}
+
+#[test]
+fn a_stalled_network_delivers_old_set_points_that_are_refused() {
+    let rx = receiver(None);
+    let relay = Relay::spawn(rx.local_addr(), Faults::default(), Faults::default(), 1).unwrap();
+    let mut host = host(relay.host_side());
+    host.wait_for_status(Duration::from_secs(2), Duration::from_millis(10))
+        .unwrap();
+    let mut sent = stream(&mut host, 20, Duration::from_millis(2), velocity);
+    // 60 ms of set-points queue up in the network, then arrive at once.
+    relay.hold(Direction::ToReceiver, true);
+    sent.extend(stream(&mut host, 30, Duration::from_millis(2), velocity));
+    relay.hold(Direction::ToReceiver, false);
+    sent.extend(stream(&mut host, 20, Duration::from_millis(2), velocity));
+    std::thread::sleep(Duration::from_millis(5));
+    let applied = rx.applied();
+    check_applied(&applied, &sent, Duration::from_millis(25));
+    let c = rx.shutdown().counters;
+    // The receive buffer is small on purpose: of the burst, only the few
+    // that fit arrive, and those are too old.
+    assert!(c.rejected_age >= 3, "{c:?}");
+    assert_eq!(c.watchdog_trips, 1, "the stall outlasted the watchdog");
+}
+
+#[test]
+fn the_receiver_stops_within_its_watchdog_when_the_host_goes_silent() {
+    let rx = receiver(None);
+    let relay = Relay::spawn(rx.local_addr(), Faults::default(), Faults::default(), 2).unwrap();
+    let mut host = host(relay.host_side());
+    host.wait_for_status(Duration::from_secs(2), Duration::from_millis(10))
+        .unwrap();
+    stream(&mut host, 100, Duration::from_millis(2), velocity);
+    let mut transitions = vec![host.link_state()];
+    // The host goes silent (its traffic is lost) but keeps watching.
+    relay.silence(Direction::ToReceiver, true);
+    let end = monotonic_ns() + 400_000_000;
+    while monotonic_ns() < end {
+        host.send_heartbeat().unwrap();
+        let s = host.poll().unwrap();
+        if transitions.last() != Some(&s) {
+            transitions.push(s);
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let snap = rx.snapshot();
+    assert_eq!(snap.state, ReceiverState::StoppedByWatchdog);
+    let trip_ms = (snap.watchdog_tripped_ns - snap.last_valid_ns) as f64 * 1e-6;
+    let rest_ms = (snap.came_to_rest_ns - snap.last_valid_ns) as f64 * 1e-6;
+    eprintln!(
+        "watchdog: stopped {trip_ms:.2} ms after the last set-point, at rest after {rest_ms:.2} ms"
+    );
+    // Never early; late by the 1 ms tick and the scheduler (this machine
+    // is shared: allow 15 ms).
+    assert!(
+        (50.0..65.0).contains(&trip_ms),
+        "tripped {trip_ms} ms after the last valid message"
+    );
+    // 0.05 m/s at 20 m/s² comes to rest in 2.5 ms.
+    assert!(rest_ms >= trip_ms && rest_ms < trip_ms + 6.0, "{rest_ms}");
+    assert_eq!(snap.velocity, [0.0; 3]);
+    // Statuses stop with the host's traffic; the receiver sends one more
+    // when its watchdog trips (about when the host would call the link
+    // degraded, so the host may see a flicker of Up there); then nothing
+    // reaches the receiver and nothing comes back: degraded, then down.
+    let n = transitions.len();
+    assert!(
+        n >= 3
+            && transitions[0] == LinkState::Up
+            && transitions[n - 2] == LinkState::Degraded
+            && transitions[n - 1] == LinkState::Down,
+        "link state as the host saw it: {transitions:?}"
+    );
+    assert_eq!(
+        host.latest().unwrap().status.state,
+        ReceiverState::StoppedByWatchdog
+    );
+    // The link comes back, and so does motion.
+    relay.silence(Direction::ToReceiver, false);
+    stream(&mut host, 20, Duration::from_millis(2), velocity);
+    std::thread::sleep(Duration::from_millis(3));
+    host.poll().unwrap();
+    assert_eq!(host.link_state(), LinkState::Up);
+    assert_eq!(rx.snapshot().state, ReceiverState::Running);
+    assert!(host.counters().state_changes >= 3);
+}
+
+#[test]
+fn a_stop_is_obeyed_through_a_lossy_link() {
+    let rx = receiver(None);
+    let faults = Faults {
+        drop: 0.3,
+        ..Faults::default()
+    };
+    let relay = Relay::spawn(rx.local_addr(), faults, Faults::default(), 3).unwrap();
+    let mut host = host(relay.host_side());
+    host.wait_for_status(Duration::from_secs(2), Duration::from_millis(10))
+        .unwrap();
+    stream(&mut host, 50, Duration::from_millis(2), velocity);
+    let t = monotonic_ns();
+    host.send_stop(StopReason::Requested).unwrap();
+    std::thread::sleep(Duration::from_millis(20));
+    let snap = rx.snapshot();
+    assert_eq!(snap.state, ReceiverState::StoppedByCommand);
+    assert_eq!(snap.velocity, [0.0; 3]);
+    assert!(snap.came_to_rest_ns > t);
+    host.poll().unwrap();
+    assert_eq!(
+        host.latest().unwrap().status.state,
+        ReceiverState::StoppedByCommand
+    );
+}
+
+#[test]
+fn packets_from_peers_not_on_the_allow_list_are_ignored_and_counted() {
+    // The receiver reads only the relay's address, the host only the
+    // relay's: the relay needs the receiver's port first, so take a free
+    // one and give it to the receiver.
+    let probe = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let rx_addr = probe.local_addr().unwrap();
+    drop(probe);
+    let relay = Relay::spawn(rx_addr, Faults::default(), Faults::default(), 4).unwrap();
+    let mut c = ReceiverConfig::new(rx_addr);
+    c.allow = vec![relay.receiver_side()];
+    c.record = 1000;
+    let rx = ReceiverHandle::spawn(c).expect("rebind the probed port");
+    let mut host = host(relay.host_side());
+    host.wait_for_status(Duration::from_secs(2), Duration::from_millis(10))
+        .unwrap();
+    let sent = stream(&mut host, 20, Duration::from_millis(2), velocity);
+
+    // A stranger on loopback sends well-formed set-points and statuses.
+    let stranger = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let mut buf = [0u8; MAX_MESSAGE_LEN];
+    for k in 1..=10u64 {
+        let sp = Message::new(
+            Header {
+                session: 99,
+                sequence: k,
+                timestamp_ns: monotonic_ns(),
+            },
+            Body::SetPoint(SetPoint {
+                kind: SetPointKind::Velocity,
+                value: [-0.4, 0.0, 0.0],
+            }),
+        );
+        let n = sp.encode(&mut buf).unwrap();
+        stranger.send_to(&buf[..n], rx.local_addr()).unwrap();
+        let st = Message::new(
+            Header {
+                session: 99,
+                sequence: 1_000_000 + k,
+                timestamp_ns: monotonic_ns(),
+            },
+            Body::Status(Status {
+                applied_sequence: 0,
+                state: ReceiverState::Idle,
+                watchdog_us: 1,
+                rejected: 0,
+                position: [9.0; 3],
+                velocity: [0.0; 3],
+            }),
+        );
+        let n = st.encode(&mut buf).unwrap();
+        stranger.send_to(&buf[..n], host.local_addr()).unwrap();
+        // Read as a control loop would (the small buffer holds a few only).
+        std::thread::sleep(Duration::from_millis(1));
+        host.poll().unwrap();
+    }
+    std::thread::sleep(Duration::from_millis(10));
+    host.poll().unwrap();
+    assert_eq!(host.counters().link.foreign, 10);
+    assert_ne!(host.latest().unwrap().status.position, [9.0; 3]);
+    let applied = rx.applied();
+    check_applied(&applied, &sent, Duration::from_millis(25));
+    let snap = rx.shutdown();
+    assert_eq!(snap.counters.foreign, 10);
+    assert_eq!(snap.counters.rejected(), 0);
+    assert!(
+        snap.position[0] > 0.0,
+        "never moved by the stranger's -0.4 m/s"
+    );
+}
