@@ -16,7 +16,7 @@ pub enum ErrorKind {
     InvalidArgument,
     /// A buffer, image or tensor has the wrong shape or length.
     Shape,
-    /// Reading or writing a file failed.
+    /// Reading or writing a file, or talking to a robot over its link, failed.
     Io,
     /// A file was read but its contents are not what they claim to be.
     Decode,
@@ -68,6 +68,16 @@ pub enum Error {
         path: PathBuf,
         /// The underlying error.
         error: std::io::Error,
+    },
+    /// A robot's link failed: its socket, or the robot stopped answering.
+    #[error("{embodiment} at {peer}: {reason}")]
+    Link {
+        /// The embodiment (`udp`, ...).
+        embodiment: &'static str,
+        /// The robot's address.
+        peer: String,
+        /// What went wrong.
+        reason: String,
     },
     /// A file's contents could not be decoded.
     #[error("{}: {reason}", path.display())]
@@ -136,7 +146,7 @@ impl Error {
         match self {
             Error::InvalidArgument { .. } => ErrorKind::InvalidArgument,
             Error::Shape { .. } => ErrorKind::Shape,
-            Error::Io { .. } => ErrorKind::Io,
+            Error::Io { .. } | Error::Link { .. } => ErrorKind::Io,
             Error::Model { .. } => ErrorKind::Model,
             Error::Runtime { .. } => ErrorKind::Runtime,
             Error::NonFinite { .. } => ErrorKind::NonFinite,

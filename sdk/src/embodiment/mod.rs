@@ -1,5 +1,6 @@
-//! Robots the controller commands: the [`Embodiment`] trait, and a
-//! simulated embodiment with profiles of the paper's robots ([`sim`]).
+//! Robots the controller commands: the [`Embodiment`] trait, a simulated
+//! embodiment with profiles of the paper's robots ([`sim`]), and robots
+//! behind the UDP firmware bridge ([`udp`]).
 //!
 //! Everything here is in the robot's base frame, metres and seconds. The
 //! controller maps the policy's tool-frame velocity into the base frame
@@ -7,6 +8,7 @@
 
 pub mod profiles;
 pub mod sim;
+pub mod udp;
 
 use nalgebra::{Rotation3, Vector3};
 
