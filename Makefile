@@ -39,14 +39,24 @@ test: lint
 	$(MAKE) --no-print-directory test-cpp test-python check-abi
 	$(MAKE) --no-print-directory fuzz FUZZ_SECONDS=20
 
-# Coverage-guided fuzzing of the recording reader (cargo fuzz, libFuzzer).
-# make test runs it for 20 s; `make fuzz FUZZ_SECONDS=3600` for a real run.
+# Coverage-guided fuzzing (cargo fuzz, libFuzzer) of each target in turn:
+# the recording reader and the firmware bridge's codec. make test gives each
+# 20 s; `make fuzz FUZZ_SECONDS=3600` for a real run (per target).
 # The machine's stable toolchain is told to accept the sanitizer flags.
+# Each target's longest input: a recording of a few chunks; a datagram
+# (the longest message is 100 bytes; longer inputs only test the length check).
+FUZZ_TARGETS := recording:65536 bridge_codec:256
+
 fuzz: setup
-	mkdir -p fuzz/corpus/recording
-	cd fuzz && RUSTC_BOOTSTRAP=1 cargo fuzz run recording corpus/recording seeds/recording -- \
-		-max_total_time=$(FUZZ_SECONDS) -max_len=65536 -rss_limit_mb=2048 -print_final_stats=1 2>&1 \
-		| grep -E "^(Done|stat::number_of_executed_units)|ERROR|panicked" ; test $${PIPESTATUS[0]} -eq 0
+	for tl in $(FUZZ_TARGETS); do \
+		t=$${tl%%:*}; len=$${tl##*:}; \
+		mkdir -p fuzz/corpus/$$t; \
+		echo "fuzz $$t:"; \
+		(cd fuzz && RUSTC_BOOTSTRAP=1 cargo fuzz run $$t corpus/$$t seeds/$$t -- \
+			-max_total_time=$(FUZZ_SECONDS) -max_len=$$len -rss_limit_mb=2048 \
+			-print_final_stats=1 2>&1 \
+			| grep -E "^(Done|stat::number_of_executed_units)|ERROR|panicked" ; test $${PIPESTATUS[0]} -eq 0) || exit 1; \
+	done
 
 # libtactile.so with only tactile_* exported (see scripts/link-libtactile.sh).
 lib: setup
