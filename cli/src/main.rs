@@ -2,6 +2,7 @@
 //! calls the SDK and prints results; other tools call it and read its JSON.
 
 mod bench;
+mod bridge;
 mod demo;
 mod eval;
 mod hhd;
@@ -37,6 +38,7 @@ enum Command {
     Record(record::RecordArgs),
     Replay(record::ReplayArgs),
     Eval(eval::Args),
+    BridgeReceiver(bridge::Args),
 }
 
 fn main() -> ExitCode {
@@ -52,6 +54,7 @@ fn main() -> ExitCode {
         Command::Record(args) => record::record(&args),
         Command::Replay(args) => record::replay(&args),
         Command::Eval(args) => eval::run(&args),
+        Command::BridgeReceiver(args) => bridge::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,4 +1,5 @@
-//! `tactile run`: a closed-loop run in the simulated world.
+//! `tactile run`: a closed-loop run in the simulated world, on a simulated
+//! robot or on one behind the UDP firmware bridge.
 
 use std::path::PathBuf;
 
@@ -6,10 +7,12 @@ use anyhow::{Context, Result, bail};
 use nalgebra::Vector3;
 use serde::Serialize;
 use tactile::embodiment::profiles::Profile;
+use tactile::embodiment::udp::{UdpConfig, UdpEmbodiment};
 use tactile::perception::{Mode, PipelineConfig};
 use tactile::policy::{OnnxOptions, OnnxPolicy};
 use tactile::sim::{
     Fault, GoalSeeking, Operator, RunReport, WorldConfig, reference_policy_model, run_closed_loop,
+    run_closed_loop_on,
 };
 
 use crate::output::{print_json, print_text};
@@ -21,12 +24,27 @@ use crate::output::{print_json, print_text};
 /// or guides the object to a goal (--goal, base frame). Without --policy
 /// the reference policy is used: the viscous response v = F / B with
 /// B = 30 N s/m, read linearly off the synthetic sensor model.
+///
+/// With --embodiment udp:ADDR:PORT the commands go over the firmware
+/// bridge to a receiver there (`tactile bridge-receiver`, or the robot's
+/// firmware), in real time; the simulated operator, object and sensors
+/// follow the position the receiver reports. --profile says what the robot
+/// is (workspace, rate, limits, mounting). The robot is stopped at the end.
+/// The simulated world runs in the command loop's thread and renders the
+/// synthetic GelSlims more slowly than a 30 Hz camera delivers (about
+/// 45 ms a pair on a small machine): such a run lags the wall clock and
+/// the command stream pauses for each frame, so give the receiver a
+/// watchdog longer than a frame's work (--watchdog-ms 200).
 #[derive(clap::Args)]
 pub struct Args {
     /// The robot: `sim:PROFILE` with PROFILE one of panda, gantry3d,
-    /// lbr_med, duaro1, lbr_med_viscous.
-    #[arg(long, value_name = "sim:PROFILE")]
+    /// lbr_med, duaro1, lbr_med_viscous; or `udp:ADDR:PORT`, a robot behind
+    /// the firmware bridge.
+    #[arg(long, value_name = "sim:PROFILE|udp:ADDR:PORT")]
     embodiment: String,
+    /// With udp:..., the profile that describes the robot.
+    #[arg(long, default_value = "panda")]
+    profile: String,
     /// The policy model (ONNX); its metadata picks the representation.
     #[arg(long, value_name = "MODEL.onnx")]
     policy: Option<PathBuf>,
@@ -82,6 +100,21 @@ struct Output<'a> {
     mode: &'static str,
     #[serde(skip_serializing_if = "Option::is_none")]
     samples: Option<&'a [tactile::sim::Sample]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    link: Option<Link>,
+}
+
+/// The bridge link at the end of a udp: run.
+#[derive(Serialize)]
+struct Link {
+    peer: String,
+    state: String,
+    receiver_state: String,
+    applied_sequence: u64,
+    sent: u64,
+    statuses: u64,
+    foreign: u64,
+    receiver_rejected: u32,
 }
 
 /// The profile of `sim:PROFILE`.
@@ -92,8 +125,33 @@ pub(crate) fn sim_profile(spec: &str) -> Result<Profile> {
     Ok(Profile::by_name(name)?)
 }
 
+/// The robot of `--embodiment`.
+enum Robot {
+    Sim(Profile),
+    Udp(std::net::SocketAddr, Profile),
+}
+
+fn robot(args: &Args) -> Result<Robot> {
+    if let Some(addr) = args.embodiment.strip_prefix("udp:") {
+        let peer = addr.parse().with_context(|| {
+            format!("--embodiment {:?}: expected udp:ADDR:PORT", args.embodiment)
+        })?;
+        return Ok(Robot::Udp(peer, Profile::by_name(&args.profile)?));
+    }
+    if !args.embodiment.starts_with("sim:") {
+        bail!(
+            "--embodiment {:?}: expected sim:PROFILE or udp:ADDR:PORT",
+            args.embodiment
+        );
+    }
+    Ok(Robot::Sim(sim_profile(&args.embodiment)?))
+}
+
 pub fn run(args: &Args) -> Result<()> {
-    let profile = sim_profile(&args.embodiment)?;
+    let robot = robot(args)?;
+    let profile = match &robot {
+        Robot::Sim(p) | Robot::Udp(_, p) => p.clone(),
+    };
     if !(args.seconds.is_finite() && args.seconds > 0.0 && args.seconds <= 3600.0) {
         bail!("--seconds {}: must be in (0, 3600]", args.seconds);
     }
@@ -150,7 +208,32 @@ pub fn run(args: &Args) -> Result<()> {
     let mut config = WorldConfig::new(profile, operator, pipeline);
     config.seed = args.seed;
     config.faults = faults;
-    let report = run_closed_loop(config, policy, args.seconds).context("closed-loop run")?;
+    let (report, link) = match robot {
+        Robot::Sim(_) => (
+            run_closed_loop(config, policy, args.seconds).context("closed-loop run")?,
+            None,
+        ),
+        Robot::Udp(peer, profile) => {
+            let mut udp = UdpEmbodiment::connect(UdpConfig::from_profile(peer, &profile))
+                .with_context(|| format!("cannot connect to the bridge receiver at {peer}"))?;
+            let report = run_closed_loop_on(config, policy, args.seconds, &mut udp)
+                .context("closed-loop run over the bridge")?;
+            // Let the stop's status arrive.
+            std::thread::sleep(std::time::Duration::from_millis(20));
+            let l = udp.link();
+            let link = Link {
+                peer: peer.to_string(),
+                state: format!("{:?}", l.state).to_lowercase(),
+                receiver_state: format!("{:?}", l.receiver),
+                applied_sequence: l.applied_sequence,
+                sent: l.counters.link.sent,
+                statuses: l.counters.statuses,
+                foreign: l.counters.link.foreign,
+                receiver_rejected: l.receiver_rejected,
+            };
+            (report, Some(link))
+        }
+    };
     if args.json {
         return print_json(&Output {
             report: &report,
@@ -158,6 +241,7 @@ pub fn run(args: &Args) -> Result<()> {
             representation: pipeline.representation.name(),
             mode: pipeline.mode.name(),
             samples: args.samples.then_some(&report.samples[..]),
+            link,
         });
     }
     let p = |v: [f64; 3]| format!("({:+.3}, {:+.3}, {:+.3})", v[0], v[1], v[2]);
@@ -183,6 +267,18 @@ pub fn run(args: &Args) -> Result<()> {
         report.perception_p50_us / 1e3,
         report.policy_p50_us,
     );
+    if let Some(l) = &link {
+        text += &format!(
+            "bridge {}: link {}, receiver {}, applied #{} of {} sent, {} statuses, receiver refused {}\n",
+            l.peer,
+            l.state,
+            l.receiver_state,
+            l.applied_sequence,
+            l.sent,
+            l.statuses,
+            l.receiver_rejected
+        );
+    }
     for f in &report.faults {
         text += &match f.stopped_within_ms {
             Some(ms) => format!(

@@ -27,6 +27,8 @@ pub struct SimEmbodiment {
     in_transit: VecDeque<(f64, Command)>,
     commands: u64,
     stops: u64,
+    /// Following another robot's reported state ([`SimEmbodiment::follow`]).
+    following: bool,
 }
 
 impl SimEmbodiment {
@@ -59,6 +61,7 @@ impl SimEmbodiment {
             in_transit: VecDeque::with_capacity(in_flight),
             commands: 0,
             stops: 0,
+            following: false,
             profile,
         })
     }
@@ -83,6 +86,19 @@ impl SimEmbodiment {
         (self.commands, self.stops)
     }
 
+    /// Takes `position` and `velocity` as the robot's state, from a robot
+    /// outside the simulation (a real or remote one the world follows):
+    /// from now on [`SimEmbodiment::step`] only carries the position on at
+    /// the last velocity until the next reading.
+    pub fn follow(&mut self, position: Vector3<f64>, velocity: Vector3<f64>) {
+        self.following = true;
+        self.in_transit.clear();
+        self.position = self.profile.workspace.clamp(&position);
+        self.velocity = velocity;
+        self.setpoint = self.position;
+        self.velocity_setpoint = Vector3::zeros();
+    }
+
     /// Advances the simulation by `dt` seconds with `external_force` (N,
     /// base frame) on the tool. Only the viscous robot moves under force;
     /// the position-controlled students are rigid to it.
@@ -92,6 +108,10 @@ impl SimEmbodiment {
         }
         self.time_s += dt;
         let ws = self.profile.workspace;
+        if self.following {
+            self.position = ws.clamp(&(self.position + self.velocity * dt));
+            return;
+        }
         while let Some(&(due, command)) = self.in_transit.front() {
             if due > self.time_s + 1e-12 {
                 break;

@@ -13,7 +13,8 @@
 //!   waiting status and sends one datagram, without allocating.
 //! - [`Embodiment::state`] is the newest status the receiver sent.
 //! - [`Embodiment::stop`] sends an explicit stop several times (UDP may
-//!   drop any one). The receiver's own watchdog stops the robot if the
+//!   drop any one) and waits for the answer at most a quarter period (2 ms
+//!   at most), so the state read next is where the robot stopped. The receiver's own watchdog stops the robot if the
 //!   host falls silent.
 //! - Errors: [`Error::Link`] ([`crate::ErrorKind::Io`]) when the socket
 //!   fails or the receiver stops answering: the host has been sending for
@@ -306,11 +307,24 @@ impl Embodiment for UdpEmbodiment {
 
     fn stop(&mut self) -> Result<()> {
         let peer = self.config.host.peer;
+        let before = self.host.counters().statuses;
         let sent = self
             .host
             .send_stop(StopReason::Requested)
             .map_err(|e| link_error(peer, e));
-        let _ = self.host.poll();
+        // Wait briefly for the answer, so that the state read next (the
+        // controller holds the robot where it stopped) is the stopped one.
+        // Bounded: a quarter period, at most 2 ms.
+        let wait = Duration::from_secs_f64(0.25 / self.config.capabilities.rate_hz)
+            .min(Duration::from_millis(2));
+        let end = monotonic_ns() + wait.as_nanos() as u64;
+        while sent.is_ok() && monotonic_ns() < end {
+            let _ = self.host.poll();
+            if self.host.counters().statuses > before {
+                break;
+            }
+            std::thread::sleep(Duration::from_micros(50));
+        }
         sent
     }
 }

@@ -18,5 +18,5 @@ pub use operator::{GoalSeeking, Operator};
 pub use reference_policy::reference_policy_model;
 pub use world::{
     Fault, FaultKind, FaultReport, RunReport, Sample, World, WorldConfig, run_closed_loop,
-    run_closed_loop_recorded,
+    run_closed_loop_on, run_closed_loop_recorded,
 };

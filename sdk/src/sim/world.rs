@@ -335,7 +335,46 @@ pub fn run_closed_loop_recorded<P: Policy>(
     config: WorldConfig,
     policy: P,
     seconds: f64,
+    recorder: Option<&mut crate::record::Recorder>,
+) -> Result<RunReport> {
+    run_world(config, policy, seconds, recorder, None)
+}
+
+/// As [`run_closed_loop`], with the controller's commands going to `robot`
+/// (a robot outside the simulation: one behind the UDP bridge) instead of
+/// the simulated one, in real time.
+///
+/// The world (operator, object, sensors) follows `robot`: it starts where
+/// `robot` is, and at every command tick takes its reported position and
+/// velocity, carrying the position on at that velocity between readings.
+/// Simulated time is paced to the wall clock at command ticks (so
+/// perception slower than the camera period shows as missed deadlines and
+/// a run that lags the wall clock, never as time running faster than the
+/// robot's). The config's profile describes `robot` (workspace, rate,
+/// mounting): give the one `robot` was configured with. `robot` is
+/// stopped at the end of the run, and on any error.
+///
+/// Errors: as [`run_closed_loop`]; `robot` failed (its link went down).
+pub fn run_closed_loop_on<P: Policy>(
+    mut config: WorldConfig,
+    policy: P,
+    seconds: f64,
+    robot: &mut dyn Embodiment,
+) -> Result<RunReport> {
+    config.start = Some(robot.state()?.position);
+    let result = run_world(config, policy, seconds, None, Some(&mut *robot));
+    if result.is_err() {
+        let _ = robot.stop();
+    }
+    result
+}
+
+fn run_world<P: Policy>(
+    config: WorldConfig,
+    policy: P,
+    seconds: f64,
     mut recorder: Option<&mut crate::record::Recorder>,
+    mut external: Option<&mut dyn Embodiment>,
 ) -> Result<RunReport> {
     if !(seconds.is_finite() && seconds > 0.0) {
         return Err(Error::invalid(
@@ -347,7 +386,14 @@ pub fn run_closed_loop_recorded<P: Policy>(
     let shaping = config.shaping;
     let pipeline = config.pipeline;
     let mut world = World::new(config)?;
-    let mut controller = TactileCompliance::new(pipeline, policy, shaping, &mut world.robot)?;
+    let mut controller = match external.as_deref_mut() {
+        Some(robot) => {
+            let state = robot.state()?;
+            world.robot.follow(state.position, state.velocity);
+            TactileCompliance::new(pipeline, policy, shaping, robot)?
+        }
+        None => TactileCompliance::new(pipeline, policy, shaping, &mut world.robot)?,
+    };
     let (rows, cols) = (pipeline.image_rows, pipeline.image_cols);
     let mut pair = FramePair {
         left: Frame::blank(SensorId::Left, rows, cols),
@@ -356,6 +402,13 @@ pub fn run_closed_loop_recorded<P: Policy>(
     // Tare on the grasp before anyone pushes.
     world.read_frames(&mut pair)?;
     controller.tare(&pair)?;
+    if external.is_some() {
+        // A real robot's watchdog runs from the first command: warm the
+        // pipeline and the policy up (first-call allocations) beforehand,
+        // so the first ticks are not late. The answer (the grasp at rest)
+        // is what the first frames give anyway.
+        controller.perceive(&pair);
+    }
     if let Some(rec) = recorder.as_deref_mut() {
         rec.base_image(&pair.left)?;
         rec.base_image(&pair.right)?;
@@ -375,6 +428,7 @@ pub fn run_closed_loop_recorded<P: Policy>(
     let mut stopped_at: Vec<Option<f64>> = vec![None; faults.len()];
     let workspace = world.robot.workspace();
     let dt_cmd = cmd_period_ns as f64 * 1e-9;
+    let wall_start = std::time::Instant::now();
     while world.time_ns < end_ns {
         let now = world.time_ns;
         let t_s = now as f64 * 1e-9;
@@ -396,8 +450,23 @@ pub fn run_closed_loop_recorded<P: Policy>(
             }
         }
         if now >= next_cmd_ns {
+            if external.is_some() {
+                // Real time: the tick is due at this simulated time.
+                let due = wall_start + std::time::Duration::from_nanos(now);
+                if let Some(wait) = due.checked_duration_since(std::time::Instant::now()) {
+                    std::thread::sleep(wait);
+                }
+            }
             let t = std::time::Instant::now();
-            let report = controller.command_step(now, &mut world.robot)?;
+            let report = match external.as_deref_mut() {
+                Some(robot) => {
+                    let report = controller.command_step(now, robot)?;
+                    let state = robot.state()?;
+                    world.robot.follow(state.position, state.velocity);
+                    report
+                }
+                None => controller.command_step(now, &mut world.robot)?,
+            };
             if t.elapsed().as_secs_f64() > dt_cmd {
                 missed += 1;
             }
@@ -438,6 +507,11 @@ pub fn run_closed_loop_recorded<P: Policy>(
             next_cmd_ns += cmd_period_ns;
         }
         world.step()?;
+    }
+    if let Some(robot) = external {
+        controller.command.stop(robot)?;
+        let state = robot.state()?;
+        world.robot.follow(state.position, state.velocity);
     }
     let telemetry = controller.telemetry();
     Ok(RunReport {

@@ -1,0 +1,112 @@
+//! `tactile bridge-receiver` and `tactile run --embodiment udp:...` as two
+//! processes talking over 127.0.0.1.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+
+use serde_json::Value;
+
+#[test]
+fn a_udp_run_moves_the_receivers_axes_and_leaves_them_stopped() {
+    let mut rx = Command::new(env!("CARGO_BIN_EXE_tactile"))
+        .args([
+            "bridge-receiver",
+            "--listen",
+            "127.0.0.1:0",
+            "--watchdog-ms",
+            "200",
+            "--duration",
+            "30",
+            "--print-ms",
+            "0",
+            "--json",
+        ])
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("start the receiver");
+    let mut out = BufReader::new(rx.stdout.take().unwrap());
+    let mut first = String::new();
+    out.read_line(&mut first).unwrap();
+    let addr = first
+        .trim()
+        .strip_prefix("listening on ")
+        .unwrap_or_else(|| panic!("first line {first:?}"))
+        .to_string();
+    assert!(addr.starts_with("127.0.0.1:"), "{addr}");
+
+    let run = Command::new(env!("CARGO_BIN_EXE_tactile"))
+        .args([
+            "run",
+            "--embodiment",
+            &format!("udp:{addr}"),
+            "--push",
+            "3,0,0",
+            "--seconds",
+            "1.0",
+            "--mode",
+            "fast",
+            "--json",
+        ])
+        .output()
+        .expect("run tactile");
+    // The receiver ends with a last line on SIGINT.
+    let _ = Command::new("kill")
+        .args(["-INT", &rx.id().to_string()])
+        .status();
+    let mut rest = String::new();
+    for line in out.lines() {
+        rest = line.unwrap();
+    }
+    assert!(rx.wait().unwrap().success());
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let report: Value = serde_json::from_slice(&run.stdout).unwrap();
+    let last: Value = serde_json::from_str(&rest).expect("the receiver's last line");
+    assert_eq!(last["last"], true);
+
+    // Panda: tool x is base x; the push moves the tool along +x.
+    let start: Vec<f64> = serde_json::from_value(report["start_position"].clone()).unwrap();
+    let end: Vec<f64> = serde_json::from_value(report["final_position"].clone()).unwrap();
+    assert_eq!(
+        start,
+        [0.45, 0.0, 0.35],
+        "the receiver starts at the box centre"
+    );
+    assert!(end[0] - start[0] > 0.02, "{start:?} -> {end:?}");
+    assert_eq!(report["ticks"], 100, "100 Hz for 1 s");
+    // The receiver's own account agrees with the host's.
+    let pos: Vec<f64> = serde_json::from_value(last["position"].clone()).unwrap();
+    assert!((pos[0] - end[0]).abs() < 1e-3, "{pos:?} vs {end:?}");
+    assert_eq!(last["state"], "stopped-by-command");
+    assert_eq!(last["velocity"], serde_json::json!([0.0, 0.0, 0.0]));
+    assert_eq!(last["rejected"], 0);
+    assert_eq!(last["watchdog_trips"], 0);
+    assert!(last["applied"].as_u64().unwrap() >= 95);
+    let link = &report["link"];
+    assert_eq!(link["receiver_state"], "StoppedByCommand");
+    assert_eq!(link["state"], "up");
+    assert_eq!(link["applied_sequence"], last["applied_sequence"]);
+}
+
+#[test]
+fn a_udp_run_with_nobody_listening_fails_with_one_line() {
+    let silent = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_tactile"))
+        .args([
+            "run",
+            "--embodiment",
+            &format!("udp:{}", silent.local_addr().unwrap()),
+            "--push",
+            "3,0,0",
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.starts_with("tactile: error: cannot connect"), "{err}");
+    assert!(err.contains("no status"), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+}
