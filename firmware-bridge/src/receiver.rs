@@ -74,7 +74,7 @@ pub struct ReceiverConfig {
     /// Where to listen (port 0: an ephemeral port).
     pub listen: SocketAddr,
     /// Peers it reads (port 0: any port of that IP). Default: any port of
-    /// the listening IP (loopback in tests).
+    /// the listening IP (of 127.0.0.1 or ::1 when listening on every address).
     pub allow: Vec<SocketAddr>,
     /// Watchdog period.
     pub watchdog: Duration,
