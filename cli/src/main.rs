@@ -2,6 +2,7 @@
 //! calls the SDK and prints results; other tools call it and read its JSON.
 
 mod bench;
+mod bridge;
 mod demo;
 mod eval;
 mod fields;
@@ -41,6 +42,7 @@ enum Command {
     Replay(record::ReplayArgs),
     Eval(eval::Args),
     Gantry(gantry::Args),
+    BridgeReceiver(bridge::Args),
 }
 
 fn main() -> ExitCode {
@@ -58,6 +60,7 @@ fn main() -> ExitCode {
         Command::Replay(args) => record::replay(&args),
         Command::Eval(args) => eval::run(&args),
         Command::Gantry(args) => gantry::run(&args),
+        Command::BridgeReceiver(args) => bridge::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -527,8 +527,11 @@ pub fn run_closed_loop_on<P: Policy>(
     let mut controller = TactileCompliance::new(pipeline, policy, shaping, robot)?;
     let result = run_on(&mut world, &mut controller, seconds, robot, &faults);
     let stopped = controller.command.stop(robot);
-    let report = result?;
+    let mut report = result?;
     stopped?;
+    // Where the robot came to rest, after the stop (not where it was at
+    // the last command tick).
+    report.final_position = robot.state()?.position.into();
     Ok(report)
 }
 
