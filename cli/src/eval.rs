@@ -34,8 +34,10 @@ pub struct Args {
     /// Which of the embodiment's three goals.
     #[arg(long, value_parser = clap::value_parser!(u8).range(0..3))]
     goal: u8,
-    /// The policy (default: the reference policy v = F / B).
-    #[arg(long, value_name = "MODEL.onnx")]
+    /// The policy: a model file, or `reference` for the reference policy
+    /// v = F / B (default: the shipped models/hhd-sfe-pt.onnx, or
+    /// $TACTILE_MODEL).
+    #[arg(long, value_name = "MODEL.onnx|reference")]
     policy: Option<PathBuf>,
     /// Trials (seeds seed, seed+1, ...).
     #[arg(long, default_value_t = 3)]
@@ -46,7 +48,7 @@ pub struct Args {
     /// First seed.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Perception mode (without --policy; a model declares its own).
+    /// Perception mode of the reference policy (a model declares its own).
     #[arg(long, default_value = "compat")]
     mode: Mode,
     /// Folder for recordings, trajectories and pictures.
@@ -68,7 +70,12 @@ struct Report<'a> {
 }
 
 fn load_policy(args: &Args, profile: &Profile) -> Result<(OnnxPolicy, PipelineConfig, String)> {
-    match &args.policy {
+    let chosen = match &args.policy {
+        Some(p) if p.as_os_str() == "reference" => None,
+        Some(p) => Some(p.clone()),
+        None => Some(crate::demo::default_model()),
+    };
+    match &chosen {
         Some(path) => {
             let bytes =
                 std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;

@@ -34,6 +34,8 @@ fn eval_reports_metrics_records_trials_and_draws_them() {
         "4",
         "--mode",
         "fast",
+        "--policy",
+        "reference",
         "--out",
         d,
         "--json",
