@@ -286,6 +286,31 @@ fn pair_frames(recording: &Recording) -> Vec<(&RecordedFrame, &RecordedFrame)> {
     pairs
 }
 
+/// The pipelines a dataset is built with, for `rows × cols` images: the
+/// HHD one (which also gives the shear field) and, if asked, the TAC one.
+/// Serial: the builder runs one per core.
+pub(crate) fn pipelines(
+    options: &BuildOptions,
+    rows: usize,
+    cols: usize,
+) -> Result<(Pipeline, Option<Pipeline>)> {
+    let config = PipelineConfig {
+        mode: options.mode,
+        representation: Representation::Hhd,
+        image_rows: rows,
+        image_cols: cols,
+        parallel: false,
+    };
+    let tac = match options.tac {
+        Some((r, c)) => Some(Pipeline::new(PipelineConfig {
+            representation: Representation::Tactile { rows: r, cols: c },
+            ..config
+        })?),
+        None => None,
+    };
+    Ok((Pipeline::new(config)?, tac))
+}
+
 /// The samples of one recording (episode `episode`). The base images are
 /// the recording's base images, or each sensor's first frame.
 pub fn from_recording(
@@ -296,21 +321,7 @@ pub fn from_recording(
     let (rows, cols) = recording
         .image_size()
         .ok_or_else(|| Error::invalid("recording", "it holds no images"))?;
-    let config = PipelineConfig {
-        mode: options.mode,
-        representation: Representation::Hhd,
-        image_rows: rows,
-        image_cols: cols,
-        parallel: false,
-    };
-    let mut pipeline = Pipeline::new(config)?;
-    let mut tac_pipeline = match options.tac {
-        Some((r, c)) => Some(Pipeline::new(PipelineConfig {
-            representation: Representation::Tactile { rows: r, cols: c },
-            ..config
-        })?),
-        None => None,
-    };
+    let (mut pipeline, mut tac_pipeline) = pipelines(options, rows, cols)?;
     for side in [SensorId::Left, SensorId::Right] {
         let base = recording
             .base(side)

@@ -9,7 +9,6 @@
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tactile::frame::{RgbImage, SensorId};
-use tactile::perception::{Pipeline, PipelineConfig, Representation};
 use tactile::sensor::synthetic::{ContactLoad, Lighting, SyntheticConfig, SyntheticGelSlim};
 use tactile::sim::GraspedObject;
 
@@ -56,21 +55,7 @@ fn random_load(rng: &mut ChaCha8Rng, grip: f64) -> ContactLoad {
 fn chunk(k: usize, n: usize, seed: u64, options: &BuildOptions) -> Result<Dataset> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ (k as u64).wrapping_mul(0x9E37_79B9));
     let (rows, cols) = (tactile::frame::GELSLIM_ROWS, tactile::frame::GELSLIM_COLS);
-    let config = PipelineConfig {
-        mode: options.mode,
-        representation: Representation::Hhd,
-        image_rows: rows,
-        image_cols: cols,
-        parallel: false,
-    };
-    let mut pipeline = Pipeline::new(config)?;
-    let mut tac = match options.tac {
-        Some((r, c)) => Some(Pipeline::new(PipelineConfig {
-            representation: Representation::Tactile { rows: r, cols: c },
-            ..config
-        })?),
-        None => None,
-    };
+    let (mut pipeline, mut tac) = crate::dataset::pipelines(options, rows, cols)?;
     let mut d = Dataset {
         mode: options.mode,
         tac_size: options.tac.unwrap_or((0, 0)),

@@ -313,6 +313,28 @@ fn prepare(d: &Dataset, cfg: &TrainConfig) -> Result<Prepared> {
     })
 }
 
+/// The filter, split and augmentation of `d` for `repr`, normalised by the
+/// training originals: the kept samples, the threshold, the scaling and the
+/// three parts.
+fn parts(
+    d: &Dataset,
+    repr: Repr,
+    cfg: &TrainConfig,
+) -> Result<(Prepared, Normalisation, [Part; 3])> {
+    let prepared = prepare(d, cfg)?;
+    let originals: Vec<usize> = prepared.parts[0]
+        .iter()
+        .filter(|p| p.1 == 0)
+        .map(|p| p.0)
+        .collect();
+    let norm = normalisation(d, repr, &originals);
+    let [a, b, c] = prepared
+        .parts
+        .each_ref()
+        .map(|p| gather(d, repr, p, &norm, cfg.noise_sigma, cfg.seed));
+    Ok((prepared, norm, [a?, b?, c?]))
+}
+
 /// Runs `epochs` of minibatch AdamW on `loss_of(batch_indices)` over `n`
 /// samples; after each epoch `evaluate` gives the validation loss, and the
 /// variables at the best one are restored.
@@ -444,17 +466,13 @@ pub fn train(
         ));
     }
     let shape = d.shape(repr);
-    let Prepared {
-        kept,
-        parts,
-        threshold,
-    } = prepare(d, cfg)?;
-    let originals: Vec<usize> = parts[0].iter().filter(|p| p.1 == 0).map(|p| p.0).collect();
-    let norm = normalisation(d, repr, &originals);
-    let [train_p, val_p, test_p] = parts
-        .each_ref()
-        .map(|p| gather(d, repr, p, &norm, cfg.noise_sigma, cfg.seed));
-    let (train_p, val_p, test_p) = (train_p?, val_p?, test_p?);
+    let (
+        Prepared {
+            kept, threshold, ..
+        },
+        norm,
+        [train_p, val_p, test_p],
+    ) = parts(d, repr, cfg)?;
     if val_p.n == 0 || test_p.n == 0 {
         return Err(Error::invalid(
             "split",
@@ -610,17 +628,13 @@ pub fn train_linear_sf(
     let started = Instant::now();
     let repr = Repr::Sf;
     let shape = d.shape(repr);
-    let Prepared {
-        kept,
-        parts,
-        threshold,
-    } = prepare(d, cfg)?;
-    let originals: Vec<usize> = parts[0].iter().filter(|p| p.1 == 0).map(|p| p.0).collect();
-    let norm = normalisation(d, repr, &originals);
-    let [tr, va, te] = parts
-        .each_ref()
-        .map(|p| gather(d, repr, p, &norm, cfg.noise_sigma, cfg.seed));
-    let (tr, va, te) = (tr?, va?, te?);
+    let (
+        Prepared {
+            kept, threshold, ..
+        },
+        norm,
+        [tr, va, te],
+    ) = parts(d, repr, cfg)?;
     let features: usize = shape.iter().product();
     // Normal equations with a bias column, XᵀX by candle's matmul, solved
     // in f64.

@@ -383,15 +383,14 @@ pub fn run_closed_loop_recorded<P: Policy>(
     let frame_period_s = 1.0 / world.config.camera_hz;
     let end_ns = (seconds * 1e9).round() as u64;
     let mut next_cmd_ns = 0u64;
-    let (mut max_speed, mut max_accel, mut max_jerk) = (0.0f64, 0.0f64, 0.0f64);
-    let (mut prev_v, mut prev_a): (Option<Vector3<f64>>, Option<Vector3<f64>>) = (None, None);
-    let mut left_workspace = false;
-    let mut missed = 0u64;
-    let mut frames = 0u64;
-    let mut samples = Vec::with_capacity((seconds * world.config.profile.rate_hz) as usize + 2);
-    let mut stopped_at: Vec<Option<f64>> = vec![None; faults.len()];
-    let workspace = world.robot.workspace();
     let dt_cmd = cmd_period_ns as f64 * 1e-9;
+    let mut log = RunLog::new(
+        start,
+        dt_cmd,
+        world.robot.workspace(),
+        &faults,
+        (seconds * world.config.profile.rate_hz) as usize + 2,
+    );
     while world.time_ns < end_ns {
         let now = world.time_ns;
         let t_s = now as f64 * 1e-9;
@@ -407,35 +406,16 @@ pub fn run_closed_loop_recorded<P: Policy>(
                 rec.image(&pair.left)?;
                 rec.image(&pair.right)?;
             }
-            frames += 1;
+            log.frames += 1;
             if (t.elapsed() - render).as_secs_f64() > frame_period_s {
-                missed += 1;
+                log.missed += 1;
             }
         }
         if now >= next_cmd_ns {
             let t = std::time::Instant::now();
             let report = controller.command_step(now, &mut world.robot)?;
             if t.elapsed().as_secs_f64() > dt_cmd {
-                missed += 1;
-            }
-            let v = report.velocity;
-            max_speed = max_speed.max(v.norm());
-            if let Some(pv) = prev_v {
-                let a = (v - pv) / dt_cmd;
-                max_accel = max_accel.max(a.norm());
-                if let Some(pa) = prev_a {
-                    max_jerk = max_jerk.max(((a - pa) / dt_cmd).norm());
-                }
-                prev_a = Some(a);
-            }
-            prev_v = Some(v);
-            if !workspace.contains(&report.position, 1e-9) {
-                left_workspace = true;
-            }
-            for (k, f) in faults.iter().enumerate() {
-                if stopped_at[k].is_none() && t_s >= f.at_s && v.norm() == 0.0 {
-                    stopped_at[k] = Some((t_s - f.at_s) * 1e3);
-                }
+                log.missed += 1;
             }
             let state = world.robot.state()?;
             if let Some(rec) = recorder.as_deref_mut() {
@@ -444,47 +424,137 @@ pub fn run_closed_loop_recorded<P: Policy>(
                 rec.pose(now, state.position.into(), [q.i, q.j, q.k, q.w])?;
                 rec.wrench(now, world.finger_force_tool()?.into(), [0.0; 3])?;
             }
-            samples.push(Sample {
-                t_s,
-                velocity: v.into(),
-                commanded: report.position.into(),
-                position: state.position.into(),
-                human_force: world.human_force.into(),
-                hold: report.hold,
-            });
+            log.command_tick(t_s, &report, &state.position, &world.human_force);
             next_cmd_ns += cmd_period_ns;
         }
         world.step()?;
     }
-    let telemetry = controller.telemetry();
-    Ok(RunReport {
-        embodiment: world.config.profile.name.to_string(),
-        seconds,
-        ticks: controller.command.ticks(),
-        frames,
-        missed_deadlines: missed,
-        start_position: start.into(),
-        final_position: world.robot.state()?.position.into(),
-        max_speed,
-        max_accel,
-        max_jerk,
-        left_workspace,
-        tick_p50_us: telemetry.command.p50_us,
-        tick_p99_us: telemetry.command.p99_us,
-        perception_p50_us: telemetry.perception.p50_us,
-        policy_p50_us: telemetry.policy.p50_us,
-        operator_released: world.operator.released(),
-        faults: faults
-            .iter()
-            .zip(stopped_at)
-            .map(|(f, s)| FaultReport {
-                kind: f.kind,
-                at_s: f.at_s,
-                stopped_within_ms: s,
-            })
-            .collect(),
-        samples,
-    })
+    let last = world.robot.state()?.position;
+    let name = world.config.profile.name.to_string();
+    Ok(log.report(name, seconds, &controller, last, world.operator.released()))
+}
+
+/// What a closed loop measures as it runs, for its [`RunReport`].
+struct RunLog {
+    start: Vector3<f64>,
+    dt_cmd: f64,
+    workspace: crate::embodiment::WorkspaceBox,
+    faults: Vec<Fault>,
+    max_speed: f64,
+    max_accel: f64,
+    max_jerk: f64,
+    prev_v: Option<Vector3<f64>>,
+    prev_a: Option<Vector3<f64>>,
+    left_workspace: bool,
+    missed: u64,
+    frames: u64,
+    samples: Vec<Sample>,
+    stopped_at: Vec<Option<f64>>,
+}
+
+impl RunLog {
+    fn new(
+        start: Vector3<f64>,
+        dt_cmd: f64,
+        workspace: crate::embodiment::WorkspaceBox,
+        faults: &[Fault],
+        ticks: usize,
+    ) -> Self {
+        RunLog {
+            start,
+            dt_cmd,
+            workspace,
+            faults: faults.to_vec(),
+            max_speed: 0.0,
+            max_accel: 0.0,
+            max_jerk: 0.0,
+            prev_v: None,
+            prev_a: None,
+            left_workspace: false,
+            missed: 0,
+            frames: 0,
+            samples: Vec::with_capacity(ticks),
+            stopped_at: vec![None; faults.len()],
+        }
+    }
+
+    /// One command tick at `t_s`: the command's speed, acceleration and
+    /// jerk, whether it left the box, when each fault's stop was reached.
+    fn command_tick(
+        &mut self,
+        t_s: f64,
+        report: &crate::controller::StepReport,
+        position: &Vector3<f64>,
+        human_force: &Vector3<f64>,
+    ) {
+        let v = report.velocity;
+        self.max_speed = self.max_speed.max(v.norm());
+        if let Some(pv) = self.prev_v {
+            let a = (v - pv) / self.dt_cmd;
+            self.max_accel = self.max_accel.max(a.norm());
+            if let Some(pa) = self.prev_a {
+                self.max_jerk = self.max_jerk.max(((a - pa) / self.dt_cmd).norm());
+            }
+            self.prev_a = Some(a);
+        }
+        self.prev_v = Some(v);
+        if !self.workspace.contains(&report.position, 1e-9) {
+            self.left_workspace = true;
+        }
+        for (k, f) in self.faults.iter().enumerate() {
+            if self.stopped_at[k].is_none() && t_s >= f.at_s && v.norm() == 0.0 {
+                self.stopped_at[k] = Some((t_s - f.at_s) * 1e3);
+            }
+        }
+        self.samples.push(Sample {
+            t_s,
+            velocity: v.into(),
+            commanded: report.position.into(),
+            position: (*position).into(),
+            human_force: (*human_force).into(),
+            hold: report.hold,
+        });
+    }
+
+    fn report<P: Policy>(
+        self,
+        embodiment: String,
+        seconds: f64,
+        controller: &TactileCompliance<P>,
+        final_position: Vector3<f64>,
+        operator_released: bool,
+    ) -> RunReport {
+        let telemetry = controller.telemetry();
+        RunReport {
+            embodiment,
+            seconds,
+            ticks: controller.command.ticks(),
+            frames: self.frames,
+            missed_deadlines: self.missed,
+            start_position: self.start.into(),
+            final_position: final_position.into(),
+            max_speed: self.max_speed,
+            max_accel: self.max_accel,
+            max_jerk: self.max_jerk,
+            left_workspace: self.left_workspace,
+            tick_p50_us: telemetry.command.p50_us,
+            tick_p99_us: telemetry.command.p99_us,
+            perception_p50_us: telemetry.perception.p50_us,
+            policy_p50_us: telemetry.policy.p50_us,
+            operator_released,
+            faults: self
+                .faults
+                .iter()
+                .zip(self.stopped_at)
+                .map(|(f, s)| FaultReport {
+                    kind: f.kind,
+                    at_s: f.at_s,
+                    stopped_within_ms: s,
+                })
+                .collect(),
+            samples: self.samples,
+        }
+    }
 }
 
 /// As [`run_closed_loop`], with a real robot in real time: the operator, the
@@ -562,13 +632,13 @@ fn run_on<P: Policy>(
     let t0_ns = world.time_ns;
     let wall = std::time::Instant::now();
     let mut next_cmd_ns = world.time_ns;
-    let (mut max_speed, mut max_accel, mut max_jerk) = (0.0f64, 0.0f64, 0.0f64);
-    let (mut prev_v, mut prev_a): (Option<Vector3<f64>>, Option<Vector3<f64>>) = (None, None);
-    let mut left_workspace = false;
-    let (mut missed, mut frames) = (0u64, 0u64);
-    let mut samples = Vec::with_capacity((seconds * rate_hz) as usize + 2);
-    let mut stopped_at: Vec<Option<f64>> = vec![None; faults.len()];
-    let workspace = robot.workspace();
+    let mut log = RunLog::new(
+        start,
+        dt_cmd,
+        robot.workspace(),
+        faults,
+        (seconds * rate_hz) as usize + 2,
+    );
     let mut state = first;
     while world.time_ns < end_ns {
         let now = world.time_ns;
@@ -584,73 +654,21 @@ fn run_on<P: Policy>(
         if now >= world.next_frame_ns() && !stale {
             world.read_frames(&mut pair)?;
             controller.perceive(&pair);
-            frames += 1;
+            log.frames += 1;
         }
         if now >= next_cmd_ns {
             if -ahead > dt_cmd {
                 // A command period behind the wall clock.
-                missed += 1;
+                log.missed += 1;
             }
             let report = controller.command_step(now, robot)?;
-            let v = report.velocity;
-            max_speed = max_speed.max(v.norm());
-            if let Some(pv) = prev_v {
-                let a = (v - pv) / dt_cmd;
-                max_accel = max_accel.max(a.norm());
-                if let Some(pa) = prev_a {
-                    max_jerk = max_jerk.max(((a - pa) / dt_cmd).norm());
-                }
-                prev_a = Some(a);
-            }
-            prev_v = Some(v);
-            if !workspace.contains(&report.position, 1e-9) {
-                left_workspace = true;
-            }
-            for (k, f) in faults.iter().enumerate() {
-                if stopped_at[k].is_none() && t_s >= f.at_s && v.norm() == 0.0 {
-                    stopped_at[k] = Some((t_s - f.at_s) * 1e3);
-                }
-            }
             state = robot.state()?;
-            samples.push(Sample {
-                t_s,
-                velocity: v.into(),
-                commanded: report.position.into(),
-                position: state.position.into(),
-                human_force: world.human_force.into(),
-                hold: report.hold,
-            });
+            log.command_tick(t_s, &report, &state.position, &world.human_force);
             next_cmd_ns += cmd_period_ns;
         }
         world.step_following(&state)?;
     }
-    let telemetry = controller.telemetry();
-    Ok(RunReport {
-        embodiment: robot.name().to_string(),
-        seconds,
-        ticks: controller.command.ticks(),
-        frames,
-        missed_deadlines: missed,
-        start_position: start.into(),
-        final_position: robot.state()?.position.into(),
-        max_speed,
-        max_accel,
-        max_jerk,
-        left_workspace,
-        tick_p50_us: telemetry.command.p50_us,
-        tick_p99_us: telemetry.command.p99_us,
-        perception_p50_us: telemetry.perception.p50_us,
-        policy_p50_us: telemetry.policy.p50_us,
-        operator_released: world.operator.released(),
-        faults: faults
-            .iter()
-            .zip(stopped_at)
-            .map(|(f, s)| FaultReport {
-                kind: f.kind,
-                at_s: f.at_s,
-                stopped_within_ms: s,
-            })
-            .collect(),
-        samples,
-    })
+    let last = robot.state()?.position;
+    let name = robot.name().to_string();
+    Ok(log.report(name, seconds, controller, last, world.operator.released()))
 }
