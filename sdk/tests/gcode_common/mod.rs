@@ -67,11 +67,19 @@ pub struct VirtualPrinter {
     log: PathBuf,
     stdin: Option<ChildStdin>,
     child: ChildGuard,
+    // Declared last: released after the peer is gone.
+    _one_at_a_time: std::sync::MutexGuard<'static, ()>,
 }
+
+/// One virtual printer at a time: a dozen Python peers on two cores made
+/// the timing tests (planner buffer, lag) fail under load in a clean-clone
+/// run. Tests in one binary wait here for the previous peer to go.
+static PEER: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 impl VirtualPrinter {
     /// Starts the peer with these plugin settings (`key`, JSON value).
     pub fn start(settings: &[(&str, &str)]) -> Self {
+        let one_at_a_time = PEER.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
         let dir = std::env::temp_dir().join(format!(
             "tactile-vp-{}-{}",
             std::process::id(),
@@ -111,6 +119,7 @@ impl VirtualPrinter {
             log,
             stdin,
             child: guard,
+            _one_at_a_time: one_at_a_time,
         }
     }
 
