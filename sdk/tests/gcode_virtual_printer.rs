@@ -116,8 +116,36 @@ fn jogging_follows_the_velocity_within_a_bounded_lag() {
     let s = g.state().expect("state");
     let c = g.commanded_position();
     assert!((s.position - c).norm() < 2e-6, "{:?} vs {c:?}", s.position);
-    assert!((c - p0).norm() < 1e-3, "back near the start: {c:?}");
+    // What the printer received adds up to what the adapter says it sent.
     let st = g.stats();
+    let moves = vp.received_when(Duration::from_secs(2), |got| {
+        got.iter().filter(|l| l.contains(" G1 ")).count() as u64 >= st.moves
+    });
+    let sent_x_mm: f64 = moves
+        .iter()
+        .filter(|l| l.contains(" G1 "))
+        .filter_map(|l| l.split(' ').find_map(|w| w.strip_prefix('X')))
+        .map(|x| x.parse::<f64>().expect("X word"))
+        .sum();
+    assert!(
+        (p0[0] + sent_x_mm * 1e-3 - c[0]).abs() < 1e-6,
+        "received moves sum to {sent_x_mm} mm, commanded {c:?}"
+    );
+    // Two whole periods bring the ideal path back to the start; the
+    // commanded one misses it by what the adapter's ticks cover differently:
+    // the phase of its first and of its last tick against the test's 4 s
+    // (up to one tick each) and every tick the full window dropped, each
+    // worth at most 31.4 mm/s x 50 ms. (A fixed 1 mm failed a clean-clone
+    // run with no tick throttled: 1.4 mm is phase alone.)
+    let per_tick = a * w * 0.050;
+    let bound = (st.throttled_ticks + 2) as f64 * per_tick;
+    assert!(
+        (c - p0).norm() <= bound,
+        "ended {:.2} mm from the start; {} throttled ticks allow {:.2} mm",
+        (c - p0).norm() * 1e3,
+        st.throttled_ticks,
+        bound * 1e3
+    );
     assert!(st.moves > 50 && st.reports > 20, "{st:?}");
     assert!(st.max_in_flight <= 3, "{st:?}");
     assert!(g.fault().is_none());
