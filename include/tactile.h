@@ -276,7 +276,7 @@ typedef struct {
    */
   double max_jerk;
   /**
-   * A policy answer older than this is stale, s. Default 0.045.
+   * A policy answer older than this (from its frames' capture) is stale, s. Default 0.06.
    */
   double stale_after_s;
   /**

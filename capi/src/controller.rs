@@ -75,7 +75,7 @@ pub struct tactile_shaping {
     pub max_accel: f64,
     /// Operating jerk limit, m/s^3. Default 100.
     pub max_jerk: f64,
-    /// A policy answer older than this is stale, s. Default 0.045.
+    /// A policy answer older than this (from its frames' capture) is stale, s. Default 0.06.
     pub stale_after_s: f64,
     /// Distance kept from the walls, m. Default 0.002.
     pub wall_margin_m: f64,

@@ -226,3 +226,37 @@ fn a_ramp_to_zero_ends_at_exactly_zero() {
         shaper.velocity()
     );
 }
+
+/// A stale blip mid-motion: the hold brakes at the robot's own limits and
+/// lands on zero; when fresh answers return the motion must resume along
+/// the push. The tracker used to keep the braking acceleration (-6 m/s² on
+/// the panda) as its state at rest, so the first ticks after the blip
+/// commanded the robot backwards, against the push.
+#[test]
+fn after_a_stale_blip_the_motion_resumes_forwards() {
+    let (mut stage, mut robot) = stage("panda");
+    let push = Vector3::new(0.1, 0.0, 0.0);
+    let t0 = 1_000_000_000u64;
+    let mut log = Vec::new();
+    for k in 0..60u64 {
+        let now = t0 + k * 10_000_000;
+        // Tick 30 sees an answer 70 ms old (frames came late).
+        let capture = if k == 30 {
+            now - 70_000_000
+        } else {
+            now - 1_000_000
+        };
+        let r = stage
+            .step(answer(Some(push), capture, k + 1), now, &mut robot)
+            .unwrap();
+        robot.step(0.01, &Vector3::zeros());
+        log.push((r.velocity, r.hold));
+    }
+    assert_eq!(log[30].1, Hold::Stale);
+    assert_eq!(log[30].0, Vector3::zeros(), "the hold landed on zero");
+    assert!(log[29].0.x > 0.05, "{:?}", log[29]);
+    for (k, (v, _)) in log.iter().enumerate() {
+        assert!(v.x >= 0.0, "tick {k}: commanded {v:?} against the push");
+    }
+    assert!(log[59].0.x > 0.05, "resumed: {:?}", log[59]);
+}

@@ -44,9 +44,12 @@ impl Default for ShapingConfig {
                 max_accel: 1.0,
                 max_jerk: 100.0,
             },
-            // A 30 Hz camera delivers every 33 ms; one lost frame plus
-            // processing is still fresh, two are not.
-            stale_after_s: 0.045,
+            // A 30 Hz stream's newest answer is up to a frame period (33 ms)
+            // plus the capture-to-answer latency old: 60 ms leaves 27 ms for
+            // transport, perception and the policy (compat mode takes 16 ms
+            // of that). A stream that stops is held within 60 ms plus the
+            // braking ramp, which keeps a stop under 100 ms.
+            stale_after_s: 0.06,
             wall_margin_m: 0.002,
         }
     }
@@ -170,7 +173,14 @@ impl VelocityShaper {
                 self.wall_guard_hits += 1;
             }
         }
-        self.accel = (v - self.velocity) / dt;
+        // At rest the acceleration is zero. A hold brakes at the robot's
+        // own limits and lands with their braking acceleration; kept as the
+        // tracker's state, that started the next motion backwards.
+        self.accel = if v == Vector3::zeros() {
+            Vector3::zeros()
+        } else {
+            (v - self.velocity) / dt
+        };
         self.velocity = v;
         v
     }
