@@ -31,11 +31,10 @@ use crate::output::{print_json, print_text};
 /// firmware), in real time; the simulated operator, object and sensors
 /// follow the position the receiver reports. --profile says what the robot
 /// is (workspace, rate, limits, mounting). The robot is stopped at the end.
-/// The simulated world runs in the command loop's thread and renders the
-/// synthetic GelSlims more slowly than a 30 Hz camera delivers (about
-/// 45 ms a pair on a small machine): such a run lags the wall clock and
-/// the command stream pauses for each frame, so give the receiver a
-/// watchdog longer than a frame's work (--watchdog-ms 200).
+/// The simulated world and perception run on their own thread, so the
+/// command stream keeps the robot's rate; when rendering and perception
+/// are slower than the 30 Hz frames, frames are skipped (reported), as a
+/// camera does for a busy reader.
 #[derive(clap::Args)]
 pub struct Args {
     /// The robot: `sim:PROFILE` with PROFILE one of panda, gantry3d,
@@ -297,7 +296,7 @@ pub fn run(args: &Args) -> Result<()> {
     }
     let p = |v: [f64; 3]| format!("({:+.3}, {:+.3}, {:+.3})", v[0], v[1], v[2]);
     let mut text = format!(
-        "{} for {} s with the {} policy ({} / {}): {} command ticks, {} frame pairs, {} missed deadlines\n\
+        "{} for {} s with the {} policy ({} / {}): {} command ticks, {} frame pairs ({} skipped), {} missed deadlines\n\
          moved {} -> {} m; max speed {:.3} m/s, accel {:.2} m/s^2, jerk {:.1} m/s^3\n\
          command step p50 {:.1} us, p99 {:.1} us; perception p50 {:.1} ms; policy p50 {:.1} us\n",
         report.embodiment,
@@ -307,6 +306,7 @@ pub fn run(args: &Args) -> Result<()> {
         pipeline.mode.name(),
         report.ticks,
         report.frames,
+        report.frames_skipped,
         report.missed_deadlines,
         p(report.start_position),
         p(report.final_position),

@@ -13,8 +13,6 @@ fn a_udp_run_moves_the_receivers_axes_and_leaves_them_stopped() {
             "bridge-receiver",
             "--listen",
             "127.0.0.1:0",
-            "--watchdog-ms",
-            "200",
             "--duration",
             "30",
             "--print-ms",
@@ -76,7 +74,18 @@ fn a_udp_run_moves_the_receivers_axes_and_leaves_them_stopped() {
         "the receiver starts at the box centre"
     );
     assert!(end[0] - start[0] > 0.02, "{start:?} -> {end:?}");
+    // The receiver's default 50 ms watchdog never tripped: the world and
+    // perception run beside the command stream, not in it.
     assert_eq!(report["ticks"], 100, "100 Hz for 1 s");
+    assert!(
+        report["missed_deadlines"].as_u64().unwrap() <= 5,
+        "{report}"
+    );
+    let (frames, skipped) = (
+        report["frames"].as_u64().unwrap(),
+        report["frames_skipped"].as_u64().unwrap(),
+    );
+    assert!(frames >= 10 && frames + skipped >= 28, "{report}");
     // The receiver's own account agrees with the host's.
     let pos: Vec<f64> = serde_json::from_value(last["position"].clone()).unwrap();
     assert!((pos[0] - end[0]).abs() < 1e-3, "{pos:?} vs {end:?}");

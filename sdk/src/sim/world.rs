@@ -138,6 +138,9 @@ pub struct RunReport {
     pub ticks: u64,
     /// Frame pairs perceived.
     pub frames: u64,
+    /// Frame pairs lost because perception was still busy with an earlier
+    /// one when their successor was captured (real-time runs only).
+    pub frames_skipped: u64,
     /// Ticks whose computation overran their period (command) or frame
     /// period (perception), wall clock.
     pub missed_deadlines: u64,
@@ -250,6 +253,23 @@ impl World {
     /// Capture time of the sensors' next frame, ns.
     pub fn next_frame_ns(&self) -> u64 {
         self.left.capture_time_ns(self.frames)
+    }
+
+    /// Skips the frames whose time slot is already over (world time is past
+    /// the next one's successor), so that the next read is the newest
+    /// frame, as from a camera; returns how many were skipped.
+    pub fn skip_late_frames(&mut self) -> u64 {
+        let period_ns = 1e9 / self.config.camera_hz;
+        let since = self.time_ns.saturating_sub(self.left.capture_time_ns(0));
+        let newest = (since as f64 / period_ns).floor() as u64;
+        if newest <= self.frames {
+            return 0;
+        }
+        let skipped = newest - self.frames;
+        self.frames = newest;
+        self.left.skip_to(newest);
+        self.right.skip_to(newest);
+        skipped
     }
 
     /// Renders both sensors' next frames under the current finger force
@@ -448,6 +468,7 @@ struct RunLog {
     left_workspace: bool,
     missed: u64,
     frames: u64,
+    frames_skipped: u64,
     samples: Vec<Sample>,
     stopped_at: Vec<Option<f64>>,
 }
@@ -473,6 +494,7 @@ impl RunLog {
             left_workspace: false,
             missed: 0,
             frames: 0,
+            frames_skipped: 0,
             samples: Vec::with_capacity(ticks),
             stopped_at: vec![None; faults.len()],
         }
@@ -530,6 +552,7 @@ impl RunLog {
             seconds,
             ticks: controller.command.ticks(),
             frames: self.frames,
+            frames_skipped: self.frames_skipped,
             missed_deadlines: self.missed,
             start_position: self.start.into(),
             final_position: final_position.into(),
@@ -563,9 +586,15 @@ impl RunLog {
 /// gives the grasp and the sensors' mounting): every physics step it takes
 /// the position and velocity `robot` last reported, so the operator pushes
 /// against where the real tool is and the fingers feel the object's inertia
-/// from its reported motion. World time is paced to the wall clock; when
-/// perception is slower than real time the world runs behind (counted in
-/// `missed_deadlines`) rather than skipping frames.
+/// from its reported motion.
+///
+/// Two threads, as in [`crate::controller::runner::run_realtime`]: the
+/// world's thread paces physics to the wall clock, renders the sensors when
+/// a frame is due and runs perception and the policy; this thread commands
+/// `robot` at its rate on absolute deadlines with the newest answer. A
+/// slow renderer therefore never holds up the command stream (a robot's
+/// watchdog would stop it); it loses frames instead, as a camera does for a
+/// busy reader (counted in [`RunReport::frames_skipped`]).
 ///
 /// The run starts where `robot` is (it must be inside its workspace) and
 /// ends with `robot` stopped, also on error.
@@ -595,16 +624,35 @@ pub fn run_closed_loop_on<P: Policy>(
     let pipeline = config.pipeline;
     let mut world = World::new(config)?;
     let mut controller = TactileCompliance::new(pipeline, policy, shaping, robot)?;
-    let result = run_on(&mut world, &mut controller, seconds, robot, &faults);
-    let stopped = controller.command.stop(robot);
-    let mut report = result?;
-    stopped?;
+    let mut report = run_on(&mut world, &mut controller, seconds, robot, &faults)?;
     // Where the robot came to rest, after the stop (not where it was at
     // the last command tick).
     report.final_position = robot.state()?.position.into();
     Ok(report)
 }
 
+/// What the two threads of [`run_on`] share: the robot's newest report for
+/// the world, and what the operator does for the log.
+struct Twin {
+    state: crate::embodiment::EmbodimentState,
+    human_force: Vector3<f64>,
+    released: bool,
+}
+
+/// What the world's thread did.
+struct WorldOutcome {
+    frames: u64,
+    skipped: u64,
+    result: Result<()>,
+}
+
+/// Locks a mutex whose holder cannot leave it half-written (plain `Copy`
+/// data), poisoned or not.
+fn lock<T>(m: &std::sync::Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Tares, runs both threads, and stops `robot` on every path.
 fn run_on<P: Policy>(
     world: &mut World,
     controller: &mut TactileCompliance<P>,
@@ -612,6 +660,8 @@ fn run_on<P: Policy>(
     robot: &mut dyn Embodiment,
     faults: &[Fault],
 ) -> Result<RunReport> {
+    use std::sync::atomic::{AtomicBool, Ordering};
+
     let (rows, cols) = (
         world.config.pipeline.image_rows,
         world.config.pipeline.image_cols,
@@ -621,54 +671,141 @@ fn run_on<P: Policy>(
         right: Frame::blank(SensorId::Right, rows, cols),
     };
     // Tare on the grasp before anyone pushes.
-    let first = robot.state()?;
-    world.read_frames(&mut pair)?;
-    controller.tare(&pair)?;
-    let start = first.position;
+    let tared = robot.state().and_then(|first| {
+        world.read_frames(&mut pair)?;
+        controller.tare(&pair)?;
+        Ok(first)
+    });
+    let first = match tared {
+        Ok(first) => first,
+        Err(e) => {
+            let _ = controller.command.stop(robot);
+            return Err(e);
+        }
+    };
     let rate_hz = robot.capabilities().rate_hz;
-    let cmd_period_ns = (1e9 / rate_hz).round() as u64;
-    let dt_cmd = cmd_period_ns as f64 * 1e-9;
-    let end_ns = world.time_ns + (seconds * 1e9).round() as u64;
+    let period = std::time::Duration::from_secs_f64(1.0 / rate_hz);
     let t0_ns = world.time_ns;
-    let wall = std::time::Instant::now();
-    let mut next_cmd_ns = world.time_ns;
+    // World time is the monotonic clock less this, from here on; the
+    // frames are stamped on it, and so are the command ticks.
+    let origin_ns = crate::clock::monotonic_ns() - t0_ns;
+    let end_ns = t0_ns + (seconds * 1e9).round() as u64;
+    let stale_from_s = faults
+        .iter()
+        .filter(|f| f.kind == FaultKind::StaleSensor)
+        .map(|f| f.at_s)
+        .reduce(f64::min);
     let mut log = RunLog::new(
-        start,
-        dt_cmd,
+        first.position,
+        period.as_secs_f64(),
         robot.workspace(),
         faults,
         (seconds * rate_hz) as usize + 2,
     );
-    let mut state = first;
-    while world.time_ns < end_ns {
-        let now = world.time_ns;
-        let t_s = (now - t0_ns) as f64 * 1e-9;
-        // Real time: the world does not run ahead of the wall clock.
-        let ahead = t_s - wall.elapsed().as_secs_f64();
-        if ahead > 0.002 {
-            std::thread::sleep(std::time::Duration::from_secs_f64(ahead));
-        }
-        let stale = faults
-            .iter()
-            .any(|f| f.kind == FaultKind::StaleSensor && t_s >= f.at_s);
-        if now >= world.next_frame_ns() && !stale {
-            world.read_frames(&mut pair)?;
-            controller.perceive(&pair);
-            log.frames += 1;
-        }
-        if now >= next_cmd_ns {
-            if -ahead > dt_cmd {
-                // A command period behind the wall clock.
-                log.missed += 1;
+    let twin = std::sync::Mutex::new(Twin {
+        state: first,
+        human_force: world.human_force,
+        released: world.operator.released(),
+    });
+    let latest = crate::controller::LatestValue::new();
+    let done = AtomicBool::new(false);
+    let world_failed = AtomicBool::new(false);
+    let TactileCompliance {
+        perception,
+        command,
+        ..
+    } = controller;
+    let (commanded, stopped, outcome, missed) = std::thread::scope(|scope| {
+        let world_thread = std::thread::Builder::new()
+            .name("tactile-world".into())
+            .spawn_scoped(scope, || {
+                let mut frames = 0;
+                let mut skipped = 0;
+                let result = (|| -> Result<()> {
+                    let dt_ns = (world.config.physics_dt_s * 1e9).round() as u64;
+                    while !done.load(Ordering::Relaxed) {
+                        let now = crate::clock::monotonic_ns() - origin_ns;
+                        let state = lock(&twin).state;
+                        while world.time_ns + dt_ns <= now {
+                            world.step_following(&state)?;
+                        }
+                        {
+                            let mut t = lock(&twin);
+                            t.human_force = world.human_force;
+                            t.released = world.operator.released();
+                        }
+                        let t_s = (world.time_ns - t0_ns) as f64 * 1e-9;
+                        let stale = stale_from_s.is_some_and(|at| t_s >= at);
+                        if world.time_ns >= world.next_frame_ns() && !stale {
+                            skipped += world.skip_late_frames();
+                            world.read_frames(&mut pair)?;
+                            latest.publish(perception.run(&pair));
+                            frames += 1;
+                        } else {
+                            std::thread::sleep(std::time::Duration::from_nanos(dt_ns));
+                        }
+                    }
+                    Ok(())
+                })();
+                if result.is_err() {
+                    world_failed.store(true, Ordering::Relaxed);
+                }
+                WorldOutcome {
+                    frames,
+                    skipped,
+                    result,
+                }
+            });
+        let mut runner = crate::controller::runner::FixedRateRunner::new(period);
+        let mut commanded = Ok(());
+        while !world_failed.load(Ordering::Relaxed) {
+            let tick = runner.wait();
+            let now = tick.start_ns - origin_ns;
+            if now >= end_ns {
+                break;
             }
-            let report = controller.command_step(now, robot)?;
-            state = robot.state()?;
-            log.command_tick(t_s, &report, &state.position, &world.human_force);
-            next_cmd_ns += cmd_period_ns;
+            let step = command
+                .step(latest.latest(), now, robot)
+                .and_then(|report| Ok((report, robot.state()?)));
+            let (report, state) = match step {
+                Ok(step) => step,
+                Err(e) => {
+                    commanded = Err(e);
+                    break;
+                }
+            };
+            let human_force = {
+                let mut t = lock(&twin);
+                t.state = state;
+                t.human_force
+            };
+            let t_s = (now - t0_ns) as f64 * 1e-9;
+            log.command_tick(t_s, &report, &state.position, &human_force);
         }
-        world.step_following(&state)?;
-    }
+        // Stop first: the world's thread may be mid-frame for a while yet.
+        let stopped = command.stop(robot);
+        done.store(true, Ordering::Relaxed);
+        let failed = |why| WorldOutcome {
+            frames: 0,
+            skipped: 0,
+            result: Err(Error::Internal(why)),
+        };
+        let outcome = match world_thread {
+            Ok(handle) => handle
+                .join()
+                .unwrap_or(failed("the simulated world's thread panicked")),
+            Err(_) => failed("cannot start the simulated world's thread"),
+        };
+        (commanded, stopped, outcome, runner.missed_deadlines())
+    });
+    commanded?;
+    outcome.result?;
+    stopped?;
+    log.frames = outcome.frames;
+    log.frames_skipped = outcome.skipped;
+    log.missed = missed;
+    let released = lock(&twin).released;
     let last = robot.state()?.position;
     let name = robot.name().to_string();
-    Ok(log.report(name, seconds, controller, last, world.operator.released()))
+    Ok(log.report(name, seconds, controller, last, released))
 }

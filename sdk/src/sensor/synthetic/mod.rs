@@ -263,6 +263,13 @@ impl SyntheticGelSlim {
         self.load = self.config.mounting.to_sensor(load);
     }
 
+    /// Makes frame `seq` the next one read (if it is not already past it):
+    /// the frames before it are lost, as a camera that keeps only its
+    /// newest frame loses them to a reader that was busy.
+    pub fn skip_to(&mut self, seq: u64) {
+        self.next_seq = self.next_seq.max(seq);
+    }
+
     /// Capture time of frame `seq`, nanoseconds.
     pub fn capture_time_ns(&self, seq: u64) -> u64 {
         self.config.realtime_origin_ns.unwrap_or(0)
