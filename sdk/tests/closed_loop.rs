@@ -184,3 +184,39 @@ fn the_steady_push_speed_is_the_viscous_law_f_over_b() {
     let spread = steady.iter().fold(0.0f64, |m, v| m.max((v - mean).abs()));
     assert!(spread < 0.01, "the speed should be steady, spread {spread}");
 }
+
+/// A reader busy for 100 ms gets the newest frame next, not the oldest
+/// unread one (what a real-time run does when perception is slow).
+#[test]
+fn late_frames_are_skipped_to_the_newest() {
+    use tactile::frame::{Frame, SensorId};
+    use tactile::sensor::FramePair;
+    use tactile::sim::World;
+    let profile = Profile::by_name("panda").unwrap();
+    let pipeline = PipelineConfig::default();
+    let config = WorldConfig::new(
+        profile,
+        Operator::Push {
+            force_tool: Vector3::zeros(),
+        },
+        pipeline,
+    );
+    let mut world = World::new(config).unwrap();
+    let mut pair = FramePair {
+        left: Frame::blank(SensorId::Left, pipeline.image_rows, pipeline.image_cols),
+        right: Frame::blank(SensorId::Right, pipeline.image_rows, pipeline.image_cols),
+    };
+    world.read_frames(&mut pair).unwrap();
+    assert_eq!(pair.left.seq, 0);
+    assert_eq!(world.skip_late_frames(), 0, "nothing is late yet");
+    for _ in 0..100 {
+        world.step().unwrap();
+    }
+    // At 100 ms the frames of 33 and 67 ms are superseded by the one of 100.
+    assert_eq!(world.time_ns(), 100_000_000);
+    assert_eq!(world.skip_late_frames(), 2);
+    world.read_frames(&mut pair).unwrap();
+    assert_eq!((pair.left.seq, pair.right.seq), (3, 3));
+    assert_eq!(pair.left.capture_ns, 100_000_000);
+    assert_eq!(world.skip_late_frames(), 0);
+}
