@@ -60,7 +60,10 @@ pub struct Args {
 pub(crate) fn models_dir() -> PathBuf {
     std::env::var_os("TACTILE_MODELS")
         .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../models"))
+        .unwrap_or_else(|| {
+            let cli = Path::new(env!("CARGO_MANIFEST_DIR"));
+            cli.parent().unwrap_or(cli).join("models")
+        })
 }
 
 /// The default policy: $TACTILE_MODEL, else `models/hhd-sfe-pt.onnx`.

@@ -9,10 +9,8 @@ use serde::Serialize;
 use tactile::embodiment::profiles::Profile;
 use tactile::eval::{Aggregate, TrialReport, TrialSpec, goals, run_trial};
 use tactile::frame::SensorId;
-use tactile::perception::{Mode, PipelineConfig};
-use tactile::policy::{OnnxOptions, OnnxPolicy};
+use tactile::perception::Mode;
 use tactile::record::{Recorder, RecorderOptions, Recording};
-use tactile::sim::reference_policy_model;
 
 use crate::output::{print_json, print_text};
 
@@ -69,40 +67,6 @@ struct Report<'a> {
     aggregate: Aggregate,
 }
 
-fn load_policy(args: &Args, profile: &Profile) -> Result<(OnnxPolicy, PipelineConfig, String)> {
-    let chosen = match &args.policy {
-        Some(p) if p.as_os_str() == "reference" => None,
-        Some(p) => Some(p.clone()),
-        None => Some(crate::demo::default_model()),
-    };
-    match &chosen {
-        Some(path) => {
-            let bytes =
-                std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-            let meta = tactile::policy::read_metadata_props(&bytes).unwrap_or_default();
-            let pipeline = tactile::policy::pipeline_for_model(&meta, PipelineConfig::default());
-            let name = path.display().to_string();
-            Ok((
-                OnnxPolicy::from_bytes(&name, &bytes, &pipeline, &OnnxOptions::default())?,
-                pipeline,
-                name,
-            ))
-        }
-        None => {
-            let pipeline = PipelineConfig {
-                mode: args.mode,
-                ..PipelineConfig::default()
-            };
-            let model = reference_policy_model(&pipeline, &profile.grasp, 30.0)?;
-            Ok((
-                OnnxPolicy::from_bytes("reference", &model, &pipeline, &OnnxOptions::default())?,
-                pipeline,
-                "reference".into(),
-            ))
-        }
-    }
-}
-
 pub fn run(args: &Args) -> Result<()> {
     let profile = crate::run::sim_profile(&args.embodiment)?;
     let name = profile.name;
@@ -115,7 +79,8 @@ pub fn run(args: &Args) -> Result<()> {
         bail!("--trials must be at least 1 and --seconds positive");
     }
     let goal = goals(&profile.workspace)[args.goal as usize];
-    let (mut policy, pipeline, policy_name) = load_policy(args, &profile)?;
+    let (mut policy, pipeline, policy_name) =
+        crate::policy::load_closed_loop_policy(args.policy.as_deref(), args.mode, &profile.grasp)?;
     if let Some(dir) = &args.out {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }

@@ -18,6 +18,39 @@ use tactile::policy::{
 
 use crate::output::print_json;
 
+/// The policy a closed-loop command runs: `choice` is a model file, or
+/// `reference` for the reference policy v = F / B (B = 30 N s/m, read off
+/// the synthetic sensor model for `grasp`), or nothing for the shipped
+/// model ($TACTILE_MODEL, else models/hhd-sfe-pt.onnx). A model's metadata
+/// picks its representation and preprocessing; `mode` is the reference
+/// policy's. Returns the policy, the pipeline it needs, and its name.
+pub(crate) fn load_closed_loop_policy(
+    choice: Option<&Path>,
+    mode: Mode,
+    grasp: &tactile::sensor::synthetic::Grasp,
+) -> Result<(OnnxPolicy, PipelineConfig, String)> {
+    let base = PipelineConfig {
+        mode,
+        ..PipelineConfig::default()
+    };
+    let path = match choice {
+        Some(p) if p.as_os_str() == "reference" => {
+            let model = tactile::sim::reference_policy_model(&base, grasp, 30.0)?;
+            let policy =
+                OnnxPolicy::from_bytes("reference", &model, &base, &OnnxOptions::default())?;
+            return Ok((policy, base, "reference".into()));
+        }
+        Some(p) => p.to_path_buf(),
+        None => crate::demo::default_model(),
+    };
+    let bytes = std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    let meta = read_metadata_props(&bytes).unwrap_or_default();
+    let pipeline = tactile::policy::pipeline_for_model(&meta, base);
+    let name = path.display().to_string();
+    let policy = OnnxPolicy::from_bytes(&name, &bytes, &pipeline, &OnnxOptions::default())?;
+    Ok((policy, pipeline, name))
+}
+
 /// Policy models (ONNX): check one against the model contract, run it on a
 /// tensor, or write an example.
 ///

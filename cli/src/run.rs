@@ -9,11 +9,9 @@ use serde::Serialize;
 use tactile::embodiment::gcode::{GcodeConfig, GcodeGantry};
 use tactile::embodiment::profiles::Profile;
 use tactile::embodiment::udp::{UdpConfig, UdpEmbodiment};
-use tactile::perception::{Mode, PipelineConfig};
-use tactile::policy::{OnnxOptions, OnnxPolicy};
+use tactile::perception::Mode;
 use tactile::sim::{
-    Fault, GoalSeeking, Operator, RunReport, WorldConfig, reference_policy_model, run_closed_loop,
-    run_closed_loop_on,
+    Fault, GoalSeeking, Operator, RunReport, WorldConfig, run_closed_loop, run_closed_loop_on,
 };
 
 use crate::output::{print_json, print_text};
@@ -23,8 +21,9 @@ use crate::output::{print_json, print_text};
 ///
 /// The operator either pushes with a constant force (--push, tool frame)
 /// or guides the object to a goal (--goal, base frame). Without --policy
-/// the reference policy is used: the viscous response v = F / B with
-/// B = 30 N s/m, read linearly off the synthetic sensor model.
+/// the shipped policy runs (models/hhd-sfe-pt.onnx, learned from
+/// demonstrations); `--policy reference` is the viscous response v = F / B
+/// with B = 30 N s/m, read linearly off the synthetic sensor model.
 ///
 /// With --embodiment udp:ADDR:PORT the commands go over the firmware
 /// bridge to a receiver there (`tactile bridge-receiver`, or the robot's
@@ -48,8 +47,10 @@ pub struct Args {
     /// With udp:..., the profile that describes the robot.
     #[arg(long, default_value = "panda")]
     profile: String,
-    /// The policy model (ONNX); its metadata picks the representation.
-    #[arg(long, value_name = "MODEL.onnx")]
+    /// The policy: a model file (ONNX; its metadata picks the
+    /// representation and preprocessing), or `reference` for v = F / B
+    /// (default: the shipped models/hhd-sfe-pt.onnx, or $TACTILE_MODEL).
+    #[arg(long, value_name = "MODEL.onnx|reference")]
     policy: Option<PathBuf>,
     /// Simulated seconds.
     #[arg(long, default_value_t = 3.0)]
@@ -71,7 +72,7 @@ pub struct Args {
     /// Seed of the sensors and the operator.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Perception mode.
+    /// Perception mode of the reference policy (a model declares its own).
     #[arg(long, default_value = "compat")]
     mode: Mode,
     /// Print one JSON object instead of a summary.
@@ -217,34 +218,8 @@ pub fn run(args: &Args) -> Result<()> {
         .iter()
         .map(|f| f.parse::<Fault>())
         .collect::<tactile::Result<Vec<_>>>()?;
-    let mut pipeline = PipelineConfig {
-        mode: args.mode,
-        ..PipelineConfig::default()
-    };
-    let (policy, policy_name) = match &args.policy {
-        Some(path) => {
-            // Take the representation from the model, so an SF model runs
-            // on an SF pipeline; the contract check does the rest.
-            let bytes =
-                std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-            let meta = tactile::policy::read_metadata_props(&bytes).unwrap_or_default();
-            pipeline = tactile::policy::pipeline_for_model(&meta, pipeline);
-            let policy = OnnxPolicy::from_bytes(
-                &path.display().to_string(),
-                &bytes,
-                &pipeline,
-                &OnnxOptions::default(),
-            )?;
-            (policy, path.display().to_string())
-        }
-        None => {
-            let model = reference_policy_model(&pipeline, &profile.grasp, 30.0)?;
-            (
-                OnnxPolicy::from_bytes("reference", &model, &pipeline, &OnnxOptions::default())?,
-                "reference".to_string(),
-            )
-        }
-    };
+    let (policy, pipeline, policy_name) =
+        crate::policy::load_closed_loop_policy(args.policy.as_deref(), args.mode, &profile.grasp)?;
     let mut config = WorldConfig::new(profile, operator, pipeline);
     config.seed = args.seed;
     config.faults = faults;

@@ -60,6 +60,8 @@ fn jog_into_the_box_then_a_closed_loop_push_moves_the_gantry_along_tool_x() {
         "1,0,0",
         "--seconds",
         "1.5",
+        "--policy",
+        "reference",
         "--mode",
         "fast",
         "--json",

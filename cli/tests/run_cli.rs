@@ -46,6 +46,10 @@ fn a_push_run_reports_the_contract_fields_and_moves_along_tool_x() {
         assert!(!report[key].is_null(), "missing {key}: {report}");
     }
     assert_eq!(report["ticks"], 20, "20 Hz for 1 s");
+    // Without --policy the shipped, learned policy runs, in its own mode.
+    let policy = report["policy"].as_str().unwrap();
+    assert!(policy.ends_with("models/hhd-sfe-pt.onnx"), "{policy}");
+    assert_eq!(report["mode"], "fast");
     let start: Vec<f64> = serde_json::from_value(report["start_position"].clone()).unwrap();
     let end: Vec<f64> = serde_json::from_value(report["final_position"].clone()).unwrap();
     assert!(
