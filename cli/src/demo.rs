@@ -6,8 +6,6 @@
 //! Tables I and II and drawn.
 
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use anyhow::{Context, Result, bail};
 use plotters::prelude::*;
@@ -186,56 +184,45 @@ pub fn run(args: &Args) -> Result<()> {
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     bar.set_prefix("closed-loop trials");
-    let next = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<Result<TrialReport>>>> =
-        Mutex::new((0..jobs.len()).map(|_| None).collect());
-    std::thread::scope(|s| {
-        for _ in 0..workers {
-            s.spawn(|| {
-                let mut sessions: Vec<Option<OnnxPolicy>> =
-                    (0..methods.len()).map(|_| None).collect();
-                loop {
-                    let k = next.fetch_add(1, Ordering::Relaxed);
-                    let Some(&(m, p, g)) = jobs.get(k) else { break };
-                    let result = (|| -> Result<TrialReport> {
-                        let method = &methods[m];
-                        if sessions[m].is_none() {
-                            sessions[m] = Some(OnnxPolicy::from_bytes(
-                                &method.name,
-                                &method.bytes,
-                                &method.pipeline,
-                                &OnnxOptions::default(),
-                            )?);
-                        }
-                        let policy = sessions[m].as_mut().context("no session")?;
-                        let profile = &profiles[p];
-                        let spec = TrialSpec {
-                            goal: goals(&profile.workspace)[g],
-                            pipeline: method.pipeline,
-                            trial: g,
-                            seed: args.seed + g as u64,
-                            seconds: args.seconds,
-                        };
-                        run_trial(profile, &spec, policy, None).with_context(|| {
-                            format!("{} on {} goal {g}", method.name, profile.name)
-                        })
-                    })();
-                    if let Ok(mut r) = results.lock() {
-                        r[k] = Some(result);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(workers)
+        .build()
+        .context("cannot start the trial workers")?;
+    let trials: Vec<TrialReport> = pool.install(|| {
+        use rayon::prelude::*;
+        jobs.par_iter()
+            .map_init(
+                // One ONNX Runtime session per method, loaded when first
+                // needed, for each run of jobs a worker takes.
+                || -> Vec<Option<OnnxPolicy>> { (0..methods.len()).map(|_| None).collect() },
+                |sessions, &(m, p, g)| -> Result<TrialReport> {
+                    let method = &methods[m];
+                    if sessions[m].is_none() {
+                        sessions[m] = Some(OnnxPolicy::from_bytes(
+                            &method.name,
+                            &method.bytes,
+                            &method.pipeline,
+                            &OnnxOptions::default(),
+                        )?);
                     }
+                    let policy = sessions[m].as_mut().context("no session")?;
+                    let profile = &profiles[p];
+                    let spec = TrialSpec {
+                        goal: goals(&profile.workspace)[g],
+                        pipeline: method.pipeline,
+                        trial: g,
+                        seed: args.seed + g as u64,
+                        seconds: args.seconds,
+                    };
+                    let report = run_trial(profile, &spec, policy, None)
+                        .with_context(|| format!("{} on {} goal {g}", method.name, profile.name));
                     bar.inc(1);
-                }
-            });
-        }
-    });
+                    report
+                },
+            )
+            .collect::<Result<Vec<_>>>()
+    })?;
     bar.finish_and_clear();
-    let mut trials: Vec<TrialReport> = Vec::with_capacity(jobs.len());
-    for r in results
-        .into_inner()
-        .map_err(|_| anyhow::anyhow!("a trial worker panicked"))?
-    {
-        trials.push(r.context("a trial never ran")??);
-    }
     let at = |m: usize, p: usize, g: usize| &trials[(m * profiles.len() + p) * 3 + g];
 
     let rows: Vec<Row> = methods

@@ -10,8 +10,6 @@
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use candle_core::{DType, Device, Tensor};
 use rand::SeedableRng;
@@ -106,11 +104,10 @@ impl Dataset {
 
     /// Distinct episodes.
     pub fn episodes(&self) -> usize {
-        let mut e = self.episode.clone();
-        e.dedup();
-        e.sort_unstable();
-        e.dedup();
-        e.len()
+        self.episode
+            .iter()
+            .collect::<std::collections::HashSet<_>>()
+            .len()
     }
 
     /// `[channels, rows, cols]` of one sample of `repr`.
@@ -360,50 +357,30 @@ pub fn from_recording(
     Ok(d)
 }
 
-/// Runs `job(k)` for `k` in `0..count` on `workers` threads and returns
-/// the results in order of `k`; `done` is called after each job.
+/// Runs `job(k)` for `k` in `0..count` on `workers` threads (a rayon pool
+/// of that size) and returns the results in order of `k`, or the first
+/// error; `done` is called after each job.
 pub fn parallel_map<T: Send>(
     count: usize,
     workers: usize,
     job: impl Fn(usize) -> Result<T> + Sync,
     done: impl Fn() + Sync,
 ) -> Result<Vec<T>> {
-    let next = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<Result<T>>>> = Mutex::new((0..count).map(|_| None).collect());
-    std::thread::scope(|s| {
-        for _ in 0..workers.clamp(1, count.max(1)) {
-            s.spawn(|| {
-                loop {
-                    let k = next.fetch_add(1, Ordering::Relaxed);
-                    if k >= count {
-                        break;
-                    }
-                    let r = job(k);
-                    let failed = r.is_err();
-                    if let Ok(mut slots) = results.lock() {
-                        slots[k] = Some(r);
-                    }
-                    done();
-                    if failed {
-                        // Let the other workers finish their job; take no new one.
-                        next.store(count, Ordering::Relaxed);
-                        break;
-                    }
-                }
-            });
-        }
-    });
-    let slots = results
-        .into_inner()
-        .map_err(|_| Error::invalid("worker", "a worker panicked"))?;
-    let mut out = Vec::with_capacity(count);
-    for (k, slot) in slots.into_iter().enumerate() {
-        match slot {
-            Some(r) => out.push(r?),
-            None => return Err(Error::invalid("worker", format!("job {k} never ran"))),
-        }
-    }
-    Ok(out)
+    use rayon::prelude::*;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(workers.clamp(1, count.max(1)))
+        .build()
+        .map_err(|e| Error::invalid("workers", format!("cannot start {workers} threads: {e}")))?;
+    pool.install(|| {
+        (0..count)
+            .into_par_iter()
+            .map(|k| {
+                let r = job(k);
+                done();
+                r
+            })
+            .collect()
+    })
 }
 
 /// The samples of several recordings, episode `k` for `paths[k]`.
