@@ -99,7 +99,8 @@ test-c: lib
 test-python: test-c
 	TACTILE_LIBRARY=$(CURDIR)/out/lib/libtactile.so $(VENV_PY) -m pytest -q bindings/python/tests
 
-# Install the library, headers, CMake package and tactile.pc under PREFIX.
+# Install the library, headers, CMake package, tactile.pc and the shipped
+# models under PREFIX.
 install:
 	$(CARGO) build --quiet $(if $(filter release,$(PROFILE)),--release) -p tactile-capi
 	scripts/install.sh $(PREFIX) $(PROFILE)
@@ -114,6 +115,7 @@ test-cpp: test-c
 	PKG_CONFIG_PATH=$(CURDIR)/out/prefix/lib/pkgconfig $(CC) -std=c99 $(CWARN) examples/c/pipeline_step.c \
 		-o out/pipeline_step_pc $$(PKG_CONFIG_PATH=$(CURDIR)/out/prefix/lib/pkgconfig pkg-config --cflags --libs tactile)
 	LD_LIBRARY_PATH=$(CURDIR)/out/prefix/lib out/pipeline_step_pc out/c-fixtures >/dev/null
+	test -f "$$(PKG_CONFIG_PATH=$(CURDIR)/out/prefix/lib/pkgconfig pkg-config --variable=modelsdir tactile)/hhd-sfe-pt.onnx"
 
 # The committed header and ABI baseline match what the sources build.
 check-abi: lib

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Installs libtactile under PREFIX: lib/libtactile.so* and libtactile.a,
-# include/tactile.h and tactile.hpp, the CMake package and tactile.pc.
+# include/tactile.h and tactile.hpp, the CMake package and tactile.pc, and
+# the shipped policy models (with their cards) in share/tactile/models.
 # Usage: scripts/install.sh PREFIX [debug|release]
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -10,8 +11,9 @@ VERSION="$(sed -n 's/^version = "\(.*\)"/\1/p' "$ROOT/Cargo.toml" | head -1)"
 MAJOR="${VERSION%%.*}"
 "$ROOT/scripts/link-libtactile.sh" "$PROFILE" "$PREFIX/lib"
 install -m 644 "$ROOT/target/$PROFILE/libtactile.a" "$PREFIX/lib/libtactile.a"
-install -d "$PREFIX/include" "$PREFIX/lib/cmake/tactile" "$PREFIX/lib/pkgconfig"
+install -d "$PREFIX/include" "$PREFIX/lib/cmake/tactile" "$PREFIX/lib/pkgconfig" "$PREFIX/share/tactile/models"
 install -m 644 "$ROOT/include/tactile.h" "$ROOT/bindings/cpp/tactile.hpp" "$PREFIX/include/"
+install -m 644 "$ROOT"/models/*.onnx "$ROOT"/models/*.json "$PREFIX/share/tactile/models/"
 fill() { sed -e "s|@VERSION@|$VERSION|g" -e "s|@MAJOR@|$MAJOR|g" -e "s|@PREFIX@|$PREFIX|g" "$1" >"$2"; }
 fill "$ROOT/bindings/cpp/tactileConfig.cmake.in" "$PREFIX/lib/cmake/tactile/tactileConfig.cmake"
 fill "$ROOT/bindings/cpp/tactileConfigVersion.cmake.in" "$PREFIX/lib/cmake/tactile/tactileConfigVersion.cmake"

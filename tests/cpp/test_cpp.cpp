@@ -137,6 +137,26 @@ void test_synthetic_threads() {
 
 }  // namespace
 
+/// The shipped policy, where the installed package says the models are.
+void test_installed_model() {
+    const std::string path = std::string(TACTILE_TEST_MODELS_DIR) + "/hhd-sfe-pt.onnx";
+    // It was trained on the fast preprocessing: a compat pipeline refuses it.
+    CHECK(status_of([&] { tactile::Policy::load(path); }) == TACTILE_ERR_MODEL);
+    auto fast = tactile::pipeline_defaults();
+    fast.mode = TACTILE_MODE_FAST;
+    auto policy = tactile::Policy::load(path, fast);
+    CHECK(policy.metadata("tactile.representation") == "hhd");
+    CHECK(policy.metadata("tactile.preprocessing") == "fast");
+    auto shape = policy.input_shape();
+    CHECK(shape[0] == 8);
+    // Nobody pushing, no field: training removed the rest bias, so the
+    // answer is zero to float rounding.
+    const size_t len = static_cast<size_t>(shape[0]) * shape[1] * shape[2];
+    std::vector<float> rest(len, 0.0f);
+    auto v = policy.infer(rest);
+    for (int i = 0; i < 3; ++i) CHECK(std::fabs(v[i]) < 1e-4f);
+}
+
 int main(int argc, char **argv) {
     if (argc != 2) return 2;
     fixtures = argv[1];
@@ -145,6 +165,7 @@ int main(int argc, char **argv) {
     test_errors();
     test_policy_and_controller();
     test_synthetic_threads();
+    test_installed_model();
     if (failures) {
         std::fprintf(stderr, "test_cpp: %d checks failed\n", failures);
         return 1;
