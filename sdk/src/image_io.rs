@@ -18,19 +18,48 @@ pub fn read_png(path: impl AsRef<Path>) -> Result<RgbImage> {
         path: path.to_owned(),
         error,
     })?;
-    let decode_err = |e: png::DecodingError| Error::Decode {
+    decode_png(BufReader::new(file), png::Limits::default().bytes).map_err(|reason| Error::Decode {
         path: path.to_owned(),
-        reason: format!("not a readable PNG image ({e})"),
-    };
-    let mut decoder = png::Decoder::new(BufReader::new(file));
+        reason,
+    })
+}
+
+/// Largest compressed image accepted in memory, pixels (a 4096 × 4096
+/// camera); a header claiming more is refused before anything is allocated.
+pub(crate) const MAX_DECODED_PIXELS: usize = 4096 * 4096;
+
+/// Decodes an image held in memory, PNG or JPEG (told apart by their magic
+/// bytes, not by a format string), as 8-bit RGB. The error says why not.
+pub(crate) fn decode_compressed(bytes: &[u8]) -> std::result::Result<RgbImage, String> {
+    const PNG_MAGIC: &[u8] = b"\x89PNG\r\n\x1a\n";
+    const JPEG_MAGIC: &[u8] = &[0xFF, 0xD8, 0xFF];
+    if bytes.starts_with(PNG_MAGIC) {
+        decode_png(std::io::Cursor::new(bytes), MAX_DECODED_PIXELS * 8)
+    } else if bytes.starts_with(JPEG_MAGIC) {
+        decode_jpeg(bytes)
+    } else {
+        Err(format!(
+            "neither PNG nor JPEG (starts {:02x?})",
+            &bytes[..bytes.len().min(4)]
+        ))
+    }
+}
+
+/// PNG from `r` as 8-bit RGB (gray, palette, alpha and 16-bit normalised),
+/// allocating at most `limit_bytes`.
+fn decode_png<R: std::io::BufRead + std::io::Seek>(
+    r: R,
+    limit_bytes: usize,
+) -> std::result::Result<RgbImage, String> {
+    let unreadable = |e: png::DecodingError| format!("not a readable PNG image ({e})");
+    let mut decoder = png::Decoder::new_with_limits(r, png::Limits { bytes: limit_bytes });
     decoder.set_transformations(png::Transformations::normalize_to_color8());
-    let mut reader = decoder.read_info().map_err(decode_err)?;
-    let size = reader.output_buffer_size().ok_or_else(|| Error::Decode {
-        path: path.to_owned(),
-        reason: "image too large".into(),
-    })?;
+    let mut reader = decoder.read_info().map_err(unreadable)?;
+    let size = reader
+        .output_buffer_size()
+        .ok_or_else(|| "image too large".to_string())?;
     let mut buf = vec![0u8; size];
-    let info = reader.next_frame(&mut buf).map_err(decode_err)?;
+    let info = reader.next_frame(&mut buf).map_err(unreadable)?;
     let (rows, cols) = (info.height as usize, info.width as usize);
     let pixels = rows * cols;
     let rgb = match info.color_type {
@@ -47,17 +76,33 @@ pub fn read_png(path: impl AsRef<Path>) -> Result<RgbImage> {
             .chunks_exact(2)
             .flat_map(|p| [p[0], p[0], p[0]])
             .collect(),
-        png::ColorType::Indexed => {
-            return Err(Error::Decode {
-                path: path.to_owned(),
-                reason: "palette image was not expanded".into(),
-            });
-        }
+        png::ColorType::Indexed => return Err("palette image was not expanded".into()),
     };
-    RgbImage::from_vec(rows, cols, rgb).map_err(|e| Error::Decode {
-        path: path.to_owned(),
-        reason: e.to_string(),
-    })
+    RgbImage::from_vec(rows, cols, rgb).map_err(|e| e.to_string())
+}
+
+/// Baseline or progressive JPEG as 8-bit RGB (gray expanded).
+fn decode_jpeg(bytes: &[u8]) -> std::result::Result<RgbImage, String> {
+    let unreadable = |e: jpeg_decoder::Error| format!("not a readable JPEG image ({e})");
+    let mut decoder = jpeg_decoder::Decoder::new(bytes);
+    decoder.read_info().map_err(unreadable)?;
+    let info = decoder
+        .info()
+        .ok_or_else(|| "a JPEG image without a frame header".to_string())?;
+    let (rows, cols) = (usize::from(info.height), usize::from(info.width));
+    if rows * cols > MAX_DECODED_PIXELS {
+        return Err(format!(
+            "a {cols}x{rows} JPEG image, more than {MAX_DECODED_PIXELS} pixels"
+        ));
+    }
+    decoder.set_max_decoding_buffer_size(MAX_DECODED_PIXELS * 4);
+    let pixels = decoder.decode().map_err(unreadable)?;
+    let rgb = match info.pixel_format {
+        jpeg_decoder::PixelFormat::RGB24 => pixels,
+        jpeg_decoder::PixelFormat::L8 => pixels.iter().flat_map(|&g| [g, g, g]).collect(),
+        other => return Err(format!("a {other:?} JPEG image (supported: RGB and gray)")),
+    };
+    RgbImage::from_vec(rows, cols, rgb).map_err(|e| e.to_string())
 }
 
 /// Writes an RGB image as PNG.

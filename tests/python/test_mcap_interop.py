@@ -75,8 +75,11 @@ def test_tactile_recordings_decode_with_the_python_mcap_readers(recorded):
     assert abs(np.linalg.norm(q) - 1) < 1e-9
 
 
-def write_python_recording(path, frames=12, with_base=False, reorder=False):
-    """A recording made by mcap-ros2-support from the bundled PNG pairs."""
+def write_python_recording(path, frames=12, with_base=False, reorder=False, codec=None):
+    """A recording made by mcap-ros2-support from the bundled PNG pairs; with
+    `codec` ("png" or "jpeg") the images are OpenCV-encoded
+    sensor_msgs/CompressedImage on .../image/compressed, as image_transport
+    publishes them."""
     schema_text = subprocess_schema()
     images = {}
     for side in ("left", "right"):
@@ -86,6 +89,7 @@ def write_python_recording(path, frames=12, with_base=False, reorder=False):
     with open(path, "wb") as f:
         writer = Writer(f)
         image_schema = writer.register_msgdef("sensor_msgs/msg/Image", schema_text["image"])
+        compressed_schema = writer.register_msgdef("sensor_msgs/msg/CompressedImage", schema_text["compressed"])
         twist_schema = writer.register_msgdef("geometry_msgs/msg/TwistStamped", schema_text["twist"])
         order = list(range(frames))
         if reorder:
@@ -96,10 +100,20 @@ def write_python_recording(path, frames=12, with_base=False, reorder=False):
             for side in ("left", "right"):
                 which = "base" if (k == 0 and not with_base) else "current"
                 rgb = images[side, which]
-                msg = {"header": {"stamp": {"sec": t // 10**9, "nanosec": t % 10**9}, "frame_id": side},
-                       "height": 320, "width": 427, "encoding": "rgb8", "is_bigendian": 0, "step": 427 * 3,
-                       "data": rgb.tobytes()}
-                writer.write_message(f"/gelslim/{side}/image", image_schema, msg, log_time=t + 1000, publish_time=t)
+                header = {"stamp": {"sec": t // 10**9, "nanosec": t % 10**9}, "frame_id": side}
+                if codec is None:
+                    msg = {"header": header, "height": 320, "width": 427, "encoding": "rgb8", "is_bigendian": 0,
+                           "step": 427 * 3, "data": rgb.tobytes()}
+                    writer.write_message(f"/gelslim/{side}/image", image_schema, msg, log_time=t + 1000,
+                                         publish_time=t)
+                else:
+                    bgr = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
+                    params = [cv2.IMWRITE_JPEG_QUALITY, 95] if codec == "jpeg" else []
+                    ok, file = cv2.imencode(".jpg" if codec == "jpeg" else ".png", bgr, params)
+                    assert ok
+                    msg = {"header": header, "format": f"bgr8; {codec} compressed bgr8", "data": file.tobytes()}
+                    writer.write_message(f"/gelslim/{side}/image/compressed", compressed_schema, msg,
+                                         log_time=t + 1000, publish_time=t)
             twist = {"header": {"stamp": {"sec": t // 10**9, "nanosec": t % 10**9}, "frame_id": "tool"},
                      "twist": {"linear": {"x": 0.01, "y": 0.0, "z": 0.0}, "angular": {"x": 0, "y": 0, "z": 0}}}
             writer.write_message("/robot/ee_twist", twist_schema, twist, log_time=t, publish_time=t)
@@ -118,6 +132,7 @@ def subprocess_schema():
     return {
         "image": "std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\nuint8 is_bigendian\n"
                  "uint32 step\nuint8[] data\n" + header,
+        "compressed": "std_msgs/Header header\nstring format\nuint8[] data\n" + header,
         "twist": "std_msgs/Header header\ngeometry_msgs/Twist twist\n" + header
                  + "================================================================================\n"
                  "MSG: geometry_msgs/Twist\nVector3 linear\nVector3 angular\n" + vector,
@@ -147,3 +162,26 @@ def test_a_truncated_python_file_replays_its_readable_prefix(tmp_path):
     report = tactile("replay", path, "--policy", model, "--fast", "--json")
     assert 0 < report["frames"] < 40
     assert report["truncated"]
+
+
+@pytest.mark.parametrize("codec", ["png", "jpeg"])
+def test_compressed_image_recordings_replay_like_raw_ones(tmp_path, codec):
+    raw, packed = tmp_path / "raw.mcap", tmp_path / f"{codec}.mcap"
+    write_python_recording(raw, frames=8)
+    write_python_recording(packed, frames=8, codec=codec)
+    assert packed.stat().st_size < raw.stat().st_size
+    model = tmp_path / "ref.onnx"
+    tactile("policy", "example", model, "--kind", "reference", "--representation", "hhd")
+    a = tactile("replay", raw, "--policy", model, "--fast", "--json")
+    b = tactile("replay", packed, "--policy", model, "--fast", "--json")
+    assert a["frames"] == b["frames"] == 8 and b["compared"] == 8
+    if codec == "png":
+        # Lossless: the very same pixels, so the very same velocities.
+        assert b["velocity_rmse"] == a["velocity_rmse"]
+        assert b["per_axis_rmse"] == a["per_axis_rmse"]
+    else:
+        # JPEG at quality 95 moves the flow a little: 0.005 % of the RMSE
+        # when this was written.
+        assert b["velocity_rmse"] != a["velocity_rmse"]
+        assert b["velocity_rmse"] == pytest.approx(a["velocity_rmse"], rel=0.005)
+        assert b["cosine_similarity"] == pytest.approx(a["cosine_similarity"], abs=0.002)

@@ -22,6 +22,8 @@ fn schema(body: &str, deps: &[&str]) -> String {
 
 /// `sensor_msgs/msg/Image`.
 pub const IMAGE: &str = "sensor_msgs/msg/Image";
+/// `sensor_msgs/msg/CompressedImage`.
+pub const COMPRESSED_IMAGE: &str = "sensor_msgs/msg/CompressedImage";
 /// `geometry_msgs/msg/TwistStamped`.
 pub const TWIST_STAMPED: &str = "geometry_msgs/msg/TwistStamped";
 /// `geometry_msgs/msg/PoseStamped`.
@@ -63,6 +65,10 @@ pub fn schema_text(type_name: &str) -> Option<String> {
                 "MSG: geometry_msgs/Wrench\ngeometry_msgs/Vector3 force\ngeometry_msgs/Vector3 torque\n",
                 VECTOR3,
             ],
+        ),
+        COMPRESSED_IMAGE => schema(
+            "std_msgs/Header header\nstring format\nuint8[] data\n",
+            &[HEADER, TIME],
         ),
         _ => return None,
     })
@@ -155,6 +161,45 @@ pub fn decode_image(data: &[u8]) -> Result<ImageMsg<'_>> {
         step,
         data,
     })
+}
+
+/// A decoded compressed image (`format` as image_transport writes it:
+/// `jpeg`, `png`, `rgb8; jpeg compressed bgr8`, ...), its bytes borrowed.
+#[derive(Debug)]
+pub struct CompressedImageMsg<'a> {
+    /// Header.
+    pub header: Header,
+    /// What the publisher says the bytes are.
+    pub format: &'a str,
+    /// The PNG or JPEG file.
+    pub data: &'a [u8],
+}
+
+/// Decodes a `sensor_msgs/msg/CompressedImage` (the pixels stay compressed).
+pub fn decode_compressed_image(data: &[u8]) -> Result<CompressedImageMsg<'_>> {
+    let mut r = CdrReader::new(data, COMPRESSED_IMAGE)?;
+    let header = read_header(&mut r)?;
+    let format = r.string()?;
+    let data = r.bytes()?;
+    Ok(CompressedImageMsg {
+        header,
+        format,
+        data,
+    })
+}
+
+/// Encodes a `sensor_msgs/msg/CompressedImage` around `file` (PNG or JPEG).
+#[cfg(test)]
+pub(crate) fn encode_compressed_image(
+    w: &mut CdrWriter,
+    stamp_ns: u64,
+    frame_id: &str,
+    format: &str,
+    file: &[u8],
+) {
+    w.start();
+    write_header(w, stamp_ns, frame_id);
+    w.string(format).bytes(file);
 }
 
 /// Encodes a stamped 3-vector pair (`TwistStamped`: linear, angular;

@@ -3,7 +3,9 @@
 //! `mcap` readers open them; and replay of such files as sensors.
 //!
 //! Topics: `/gelslim/{left,right}/image` and `/gelslim/{left,right}/base_image`
-//! (`sensor_msgs/msg/Image`, rgb8), `/robot/ee_twist` (`TwistStamped`, tool
+//! (`sensor_msgs/msg/Image`, rgb8; when reading also bgr8 and mono8, or
+//! `sensor_msgs/msg/CompressedImage` PNG or JPEG on the same topics with
+//! `/compressed` appended), `/robot/ee_twist` (`TwistStamped`, tool
 //! frame), `/robot/ee_pose` (`PoseStamped`, base frame), `/robot/ee_wrench`
 //! (`WrenchStamped`, tool frame). Other topics are ignored when reading.
 
@@ -31,6 +33,22 @@ pub fn base_topic(side: SensorId) -> &'static str {
     match side {
         SensorId::Left => "/gelslim/left/base_image",
         SensorId::Right => "/gelslim/right/base_image",
+    }
+}
+
+/// The topic of a side's compressed images (image_transport's naming).
+pub fn compressed_image_topic(side: SensorId) -> &'static str {
+    match side {
+        SensorId::Left => "/gelslim/left/image/compressed",
+        SensorId::Right => "/gelslim/right/image/compressed",
+    }
+}
+
+/// The topic of a side's compressed base images.
+pub fn compressed_base_topic(side: SensorId) -> &'static str {
+    match side {
+        SensorId::Left => "/gelslim/left/base_image/compressed",
+        SensorId::Right => "/gelslim/right/base_image/compressed",
     }
 }
 

@@ -11,8 +11,11 @@ use std::collections::HashMap;
 use std::path::Path;
 use std::sync::Arc;
 
-use super::messages::{self, IMAGE, POSE_STAMPED, TWIST_STAMPED, WRENCH_STAMPED};
-use super::{POSE_TOPIC, TWIST_TOPIC, WRENCH_TOPIC, base_topic, image_topic};
+use super::messages::{self, COMPRESSED_IMAGE, IMAGE, POSE_STAMPED, TWIST_STAMPED, WRENCH_STAMPED};
+use super::{
+    POSE_TOPIC, TWIST_TOPIC, WRENCH_TOPIC, base_topic, compressed_base_topic,
+    compressed_image_topic, image_topic,
+};
 use crate::clock::monotonic_ns;
 use crate::error::{Error, Result};
 use crate::frame::{Frame, RgbImage, SensorId};
@@ -95,6 +98,30 @@ fn decode_frame(data: &[u8], log_time: u64, topic: &str) -> Result<RecordedFrame
     })
 }
 
+fn decode_compressed_frame(data: &[u8], log_time: u64, topic: &str) -> Result<RecordedFrame> {
+    let msg = messages::decode_compressed_image(data)?;
+    let image = crate::image_io::decode_compressed(msg.data).map_err(|reason| {
+        Error::invalid(
+            "recorded image",
+            format!("{topic}: format {:?}: {reason}", msg.format),
+        )
+    })?;
+    Ok(RecordedFrame {
+        capture_ns: msg.header.stamp_ns,
+        receive_ns: log_time,
+        image,
+    })
+}
+
+/// Frames read from the compressed topics: a side's are used only when it
+/// has no raw ones (a file may carry both, as `ros2 bag` with
+/// image_transport does).
+#[derive(Default)]
+struct CompressedFrames {
+    frames: [Vec<RecordedFrame>; 2],
+    bases: [Vec<RecordedFrame>; 2],
+}
+
 impl Recording {
     /// Reads `path`.
     ///
@@ -117,10 +144,11 @@ impl Recording {
             reason,
         };
         let mut rec = Recording::default();
+        let mut compressed = CompressedFrames::default();
         let mut count = 0u64;
         let mut failure: Option<Error> = None;
         let read = super::mcap_read::read(bytes, |channels, message| {
-            let result = rec.add(channels, &message, name);
+            let result = rec.add(channels, &message, name, &mut compressed);
             count += 1;
             result.map_err(|e| {
                 let text = e.to_string();
@@ -148,6 +176,18 @@ impl Recording {
                 "the file ends without its footer after {count} messages (cut short?)"
             ));
         }
+        for side in 0..2 {
+            for (raw, packed) in [
+                (&mut rec.frames[side], &mut compressed.frames[side]),
+                (&mut rec.bases[side], &mut compressed.bases[side]),
+            ] {
+                if raw.is_empty() {
+                    *raw = std::mem::take(packed);
+                } else {
+                    rec.ignored_messages += packed.len() as u64;
+                }
+            }
+        }
         rec.finish(name)?;
         Ok(rec)
     }
@@ -158,6 +198,7 @@ impl Recording {
         channels: &HashMap<u16, super::mcap_read::Channel>,
         message: &super::mcap_read::Message<'_>,
         name: &str,
+        compressed: &mut CompressedFrames,
     ) -> Result<()> {
         let decode = |reason: String| Error::Decode {
             path: name.into(),
@@ -189,6 +230,18 @@ impl Recording {
                 &mut self.bases
             } else {
                 &mut self.frames
+            };
+            list[side.index()].push(frame);
+        } else if let Some(side) = SensorId::BOTH
+            .into_iter()
+            .find(|&s| topic == compressed_image_topic(s) || topic == compressed_base_topic(s))
+        {
+            known(COMPRESSED_IMAGE)?;
+            let frame = decode_compressed_frame(data, message.log_time, topic).map_err(wrap)?;
+            let list = if topic == compressed_base_topic(side) {
+                &mut compressed.bases
+            } else {
+                &mut compressed.frames
             };
             list[side.index()].push(frame);
         } else if topic == TWIST_TOPIC {
@@ -398,5 +451,172 @@ impl TactileSensor for ReplaySensor {
         frame.receive_ns = receive;
         self.next += 1;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::BTreeMap;
+
+    use super::*;
+    use crate::record::cdr::CdrWriter;
+
+    /// A small RGB test image with structure in every channel.
+    fn picture(rows: usize, cols: usize, seed: u8) -> RgbImage {
+        let data = (0..rows * cols * 3)
+            .map(|i| ((i * 7 + usize::from(seed) * 31) % 251) as u8)
+            .collect();
+        RgbImage::from_vec(rows, cols, data).unwrap()
+    }
+
+    fn png_file(image: &RgbImage) -> Vec<u8> {
+        let mut out = Vec::new();
+        let mut encoder = png::Encoder::new(&mut out, image.cols() as u32, image.rows() as u32);
+        encoder.set_color(png::ColorType::Rgb);
+        encoder.set_depth(png::BitDepth::Eight);
+        let mut writer = encoder.write_header().unwrap();
+        writer.write_image_data(image.as_bytes()).unwrap();
+        writer.finish().unwrap();
+        out
+    }
+
+    /// An MCAP file with `messages` (topic, schema, stamp, CDR payload).
+    fn mcap_file(messages: &[(&str, &str, u64, Vec<u8>)]) -> Vec<u8> {
+        let mut out = std::io::Cursor::new(Vec::new());
+        let mut writer = mcap::WriteOptions::new()
+            .profile("ros2")
+            .create(&mut out)
+            .unwrap();
+        let mut channels = HashMap::new();
+        for (k, (topic, schema, stamp, payload)) in messages.iter().enumerate() {
+            let id = *channels.entry(*topic).or_insert_with(|| {
+                let text = messages::schema_text(schema).unwrap();
+                let s = writer
+                    .add_schema(schema, "ros2msg", text.as_bytes())
+                    .unwrap();
+                writer
+                    .add_channel(s, topic, "cdr", &BTreeMap::new())
+                    .unwrap()
+            });
+            let header = mcap::records::MessageHeader {
+                channel_id: id,
+                sequence: k as u32,
+                log_time: stamp + 1000,
+                publish_time: *stamp,
+            };
+            writer.write_to_known_channel(&header, payload).unwrap();
+        }
+        writer.finish().unwrap();
+        drop(writer);
+        out.into_inner()
+    }
+
+    fn compressed(stamp: u64, format: &str, file: &[u8]) -> Vec<u8> {
+        let mut w = CdrWriter::default();
+        messages::encode_compressed_image(&mut w, stamp, "gel", format, file);
+        w.finish().to_vec()
+    }
+
+    fn raw(stamp: u64, image: &RgbImage) -> Vec<u8> {
+        let mut w = CdrWriter::default();
+        let (rows, cols) = image.size();
+        messages::encode_image(
+            &mut w,
+            stamp,
+            "gel",
+            rows as u32,
+            cols as u32,
+            image.as_bytes(),
+        );
+        w.finish().to_vec()
+    }
+
+    const LEFT: &str = "/gelslim/left/image/compressed";
+    const RIGHT: &str = "/gelslim/right/image/compressed";
+
+    #[test]
+    fn png_compressed_frames_decode_to_the_pixels_that_were_encoded() {
+        let images: Vec<RgbImage> = (0..4).map(|k| picture(24, 32, k)).collect();
+        let mut msgs = Vec::new();
+        for (k, im) in images.iter().enumerate() {
+            let t = 1_000_000_000 + k as u64 * 33_333_333;
+            let file = png_file(im);
+            msgs.push((
+                LEFT,
+                COMPRESSED_IMAGE,
+                t,
+                compressed(t, "rgb8; png compressed rgb8", &file),
+            ));
+            msgs.push((RIGHT, COMPRESSED_IMAGE, t, compressed(t, "png", &file)));
+        }
+        let rec = Recording::from_bytes(&mcap_file(&msgs), "png.mcap").unwrap();
+        for side in 0..2 {
+            assert_eq!(rec.frames[side].len(), 4);
+            for (k, f) in rec.frames[side].iter().enumerate() {
+                assert_eq!(f.image, images[k], "side {side} frame {k}");
+                assert_eq!(f.capture_ns, 1_000_000_000 + k as u64 * 33_333_333);
+                assert_eq!(f.receive_ns, f.capture_ns + 1000);
+            }
+        }
+        assert_eq!(rec.ignored_messages, 0);
+        assert_eq!(rec.image_size(), Some((24, 32)));
+    }
+
+    #[test]
+    fn raw_images_win_over_compressed_copies_of_the_same_side() {
+        let (a, b) = (picture(8, 10, 1), picture(8, 10, 2));
+        let t = 5_000_000_000;
+        let msgs = vec![
+            ("/gelslim/left/image", IMAGE, t, raw(t, &a)),
+            (
+                LEFT,
+                COMPRESSED_IMAGE,
+                t,
+                compressed(t, "png", &png_file(&b)),
+            ),
+            (
+                RIGHT,
+                COMPRESSED_IMAGE,
+                t,
+                compressed(t, "png", &png_file(&b)),
+            ),
+        ];
+        let rec = Recording::from_bytes(&mcap_file(&msgs), "both.mcap").unwrap();
+        assert_eq!(rec.frames[0].len(), 1);
+        assert_eq!(rec.frames[0][0].image, a, "left: the raw image");
+        assert_eq!(rec.frames[1][0].image, b, "right: only compressed");
+        assert_eq!(rec.ignored_messages, 1);
+    }
+
+    #[test]
+    fn broken_compressed_images_are_clear_errors() {
+        let t = 1_000_000_000;
+        let good = png_file(&picture(8, 10, 3));
+        // A JPEG header that claims 60000 x 60000 pixels (SOI, then SOF0).
+        let mut huge = vec![
+            0xFF, 0xD8, 0xFF, 0xC0, 0x00, 0x11, 0x08, 0xEA, 0x60, 0xEA, 0x60, 0x03,
+        ];
+        huge.extend_from_slice(&[1, 0x11, 0, 2, 0x11, 0, 3, 0x11, 0]);
+        let cases: Vec<(Vec<u8>, &str)> = vec![
+            (b"GIF89a....".to_vec(), "neither PNG nor JPEG"),
+            (good[..good.len() / 2].to_vec(), "not a readable PNG"),
+            (vec![0xFF, 0xD8, 0xFF, 0xE0, 0, 4, 0, 0], "JPEG"),
+            (huge, "60000x60000"),
+        ];
+        for (file, needle) in cases {
+            let msgs = vec![(LEFT, COMPRESSED_IMAGE, t, compressed(t, "jpeg", &file))];
+            let e = Recording::from_bytes(&mcap_file(&msgs), "bad.mcap").unwrap_err();
+            let text = e.to_string();
+            assert!(
+                text.contains(LEFT) && text.contains(needle),
+                "{needle}: {text}"
+            );
+        }
+        // A CompressedImage cut inside its data array.
+        let mut cut = compressed(t, "png", &good);
+        cut.truncate(cut.len() - 10);
+        let e = Recording::from_bytes(&mcap_file(&[(LEFT, COMPRESSED_IMAGE, t, cut)]), "cut.mcap")
+            .unwrap_err();
+        assert!(e.to_string().contains(LEFT), "{e}");
     }
 }
