@@ -24,8 +24,8 @@ pub fn read_png(path: impl AsRef<Path>) -> Result<RgbImage> {
     })
 }
 
-/// Largest compressed image accepted in memory, pixels (a 4096 × 4096
-/// camera); a header claiming more is refused before anything is allocated.
+/// Largest image decoded, pixels (a 4096 × 4096 camera); a header
+/// claiming more is refused before anything is allocated.
 pub(crate) const MAX_DECODED_PIXELS: usize = 4096 * 4096;
 
 /// Decodes an image held in memory, PNG or JPEG (told apart by their magic
@@ -55,6 +55,14 @@ fn decode_png<R: std::io::BufRead + std::io::Seek>(
     let mut decoder = png::Decoder::new_with_limits(r, png::Limits { bytes: limit_bytes });
     decoder.set_transformations(png::Transformations::normalize_to_color8());
     let mut reader = decoder.read_info().map_err(unreadable)?;
+    // The output buffer is ours, outside the decoder's limits: check the
+    // size the header claims before allocating it.
+    let (w, h) = (reader.info().width as usize, reader.info().height as usize);
+    if w.saturating_mul(h) > MAX_DECODED_PIXELS {
+        return Err(format!(
+            "a {w}x{h} PNG image, more than {MAX_DECODED_PIXELS} pixels"
+        ));
+    }
     let size = reader
         .output_buffer_size()
         .ok_or_else(|| "image too large".to_string())?;

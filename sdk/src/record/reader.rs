@@ -531,6 +531,22 @@ mod tests {
         w.finish().to_vec()
     }
 
+    /// PNG's chunk checksum (CRC-32, IEEE), bit by bit.
+    fn crc32_ieee(bytes: &[u8]) -> u32 {
+        let mut crc = !0u32;
+        for &b in bytes {
+            crc ^= u32::from(b);
+            for _ in 0..8 {
+                crc = if crc & 1 != 0 {
+                    (crc >> 1) ^ 0xEDB8_8320
+                } else {
+                    crc >> 1
+                };
+            }
+        }
+        !crc
+    }
+
     const LEFT: &str = "/gelslim/left/image/compressed";
     const RIGHT: &str = "/gelslim/right/image/compressed";
 
@@ -597,7 +613,14 @@ mod tests {
             0xFF, 0xD8, 0xFF, 0xC0, 0x00, 0x11, 0x08, 0xEA, 0x60, 0xEA, 0x60, 0x03,
         ];
         huge.extend_from_slice(&[1, 0x11, 0, 2, 0x11, 0, 3, 0x11, 0]);
+        // A PNG whose header claims 60000 x 60000 (found by the fuzzer:
+        // the output buffer was allocated before the size was checked).
+        let mut huge_png = good.clone();
+        huge_png[16..24].copy_from_slice(&[0, 0, 0xEA, 0x60, 0, 0, 0xEA, 0x60]);
+        let crc = crc32_ieee(&huge_png[12..29]);
+        huge_png[29..33].copy_from_slice(&crc.to_be_bytes());
         let cases: Vec<(Vec<u8>, &str)> = vec![
+            (huge_png, "60000x60000 PNG"),
             (b"GIF89a....".to_vec(), "neither PNG nor JPEG"),
             (good[..good.len() / 2].to_vec(), "not a readable PNG"),
             (vec![0xFF, 0xD8, 0xFF, 0xE0, 0, 4, 0, 0], "JPEG"),
