@@ -220,28 +220,32 @@ impl Recording {
         };
         let data = message.data;
         let wrap = |e: Error| decode(format!("{topic} message {}: {e}", message.sequence));
-        if let Some(side) = SensorId::BOTH
+        // (side, a base image?, compressed?) of an image topic.
+        let image = SensorId::BOTH.into_iter().find_map(|side| {
+            [
+                (image_topic(side), false, false),
+                (base_topic(side), true, false),
+                (compressed_image_topic(side), false, true),
+                (compressed_base_topic(side), true, true),
+            ]
             .into_iter()
-            .find(|&s| topic == image_topic(s) || topic == base_topic(s))
-        {
-            known(IMAGE)?;
-            let frame = decode_frame(data, message.log_time, topic).map_err(wrap)?;
-            let list = if topic == base_topic(side) {
-                &mut self.bases
+            .find(|t| t.0 == topic)
+            .map(|(_, base, packed)| (side, base, packed))
+        });
+        if let Some((side, base, packed)) = image {
+            let frame = if packed {
+                known(COMPRESSED_IMAGE)?;
+                decode_compressed_frame(data, message.log_time, topic)
             } else {
-                &mut self.frames
-            };
-            list[side.index()].push(frame);
-        } else if let Some(side) = SensorId::BOTH
-            .into_iter()
-            .find(|&s| topic == compressed_image_topic(s) || topic == compressed_base_topic(s))
-        {
-            known(COMPRESSED_IMAGE)?;
-            let frame = decode_compressed_frame(data, message.log_time, topic).map_err(wrap)?;
-            let list = if topic == compressed_base_topic(side) {
-                &mut compressed.bases
-            } else {
-                &mut compressed.frames
+                known(IMAGE)?;
+                decode_frame(data, message.log_time, topic)
+            }
+            .map_err(wrap)?;
+            let list = match (base, packed) {
+                (false, false) => &mut self.frames,
+                (true, false) => &mut self.bases,
+                (false, true) => &mut compressed.frames,
+                (true, true) => &mut compressed.bases,
             };
             list[side.index()].push(frame);
         } else if topic == TWIST_TOPIC {
