@@ -20,7 +20,7 @@
 //! - [`eval`]: the paper's six metrics of a goal-reaching trial.
 //! - [`record`]: MCAP recordings (ROS 2 messages) and their replay as sensors.
 //! - [`image_io`]: PNG in and out, sample pairs on disk.
-//! - [`bench`]: stage latencies, as `tactile bench` reports them.
+//! - [`mod@bench`]: stage latencies, as `tactile bench` reports them.
 //!
 //! Every fallible call returns [`Result`]; [`Error::kind`] classifies the
 //! failure for code (and the C API) that reacts to it.

@@ -10,15 +10,17 @@
 
 mod demo;
 mod object;
+mod on_robot;
 mod operator;
 mod reference_policy;
 mod world;
 
 pub use demo::{DemoReport, record_demonstration};
 pub use object::GraspedObject;
+pub use on_robot::run_closed_loop_on;
 pub use operator::{GoalSeeking, Operator, Tour};
 pub use reference_policy::reference_policy_model;
 pub use world::{
     Fault, FaultKind, FaultReport, RunReport, Sample, World, WorldConfig, run_closed_loop,
-    run_closed_loop_on, run_closed_loop_recorded,
+    run_closed_loop_recorded,
 };
