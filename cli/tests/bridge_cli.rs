@@ -6,8 +6,13 @@ use std::process::{Command, Stdio};
 
 use serde_json::Value;
 
+/// One closed loop at a time: two runs' perception on two cores make the
+/// frames late (stale ticks), which the first test counts.
+static ONE_RUN: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 #[test]
 fn a_udp_run_moves_the_receivers_axes_and_leaves_them_stopped() {
+    let _one = ONE_RUN.lock().unwrap_or_else(|e| e.into_inner());
     let mut rx = Command::new(env!("CARGO_BIN_EXE_tactile"))
         .args([
             "bridge-receiver",
@@ -93,7 +98,7 @@ fn a_udp_run_moves_the_receivers_axes_and_leaves_them_stopped() {
     assert_eq!(last["velocity"], serde_json::json!([0.0, 0.0, 0.0]));
     assert_eq!(last["rejected"], 0);
     assert_eq!(last["watchdog_trips"], 0);
-    assert!(last["applied"].as_u64().unwrap() >= 95);
+    assert!(last["applied"].as_u64().unwrap() >= 95, "{last} {report}");
     let link = &report["link"];
     assert_eq!(link["receiver_state"], "StoppedByCommand");
     assert_eq!(link["state"], "up");
@@ -118,4 +123,52 @@ fn a_udp_run_with_nobody_listening_fails_with_one_line() {
     assert!(err.starts_with("tactile: error: cannot connect"), "{err}");
     assert!(err.contains("no status"), "{err}");
     assert_eq!(err.lines().count(), 1, "{err}");
+}
+
+#[test]
+fn a_receiver_that_dies_mid_run_ends_the_run_with_one_line() {
+    let _one = ONE_RUN.lock().unwrap_or_else(|e| e.into_inner());
+    // The receiver quits after 1.5 s; the run asks for 10 s.
+    let mut rx = Command::new(env!("CARGO_BIN_EXE_tactile"))
+        .args([
+            "bridge-receiver",
+            "--listen",
+            "127.0.0.1:0",
+            "--duration",
+            "1.5",
+            "--print-ms",
+            "0",
+        ])
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("start the receiver");
+    let mut out = BufReader::new(rx.stdout.take().unwrap());
+    let mut first = String::new();
+    out.read_line(&mut first).unwrap();
+    let addr = first
+        .trim()
+        .strip_prefix("listening on ")
+        .unwrap()
+        .to_string();
+    let started = std::time::Instant::now();
+    let run = Command::new(env!("CARGO_BIN_EXE_tactile"))
+        .args([
+            "run",
+            "--embodiment",
+            &format!("udp:{addr}"),
+            "--push",
+            "3,0,0",
+            "--seconds",
+            "10",
+        ])
+        .output()
+        .expect("run tactile");
+    let took = started.elapsed();
+    let _ = rx.wait();
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(!run.status.success(), "{err}");
+    assert!(err.contains("link down"), "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    // It ends when the link goes (200 ms without status), not at 10 s.
+    assert!(took.as_secs_f64() < 5.0, "took {took:?}");
 }

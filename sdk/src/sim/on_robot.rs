@@ -139,7 +139,11 @@ fn run_on<P: Policy>(
         human_force: world.human_force(),
         released: world.operator_released(),
     });
+    // The tare pair is a real observation (nobody pushing yet): answer it,
+    // so the first ticks command rest rather than hold stale until the
+    // world's thread has rendered and perceived its first frame.
     let latest = crate::controller::LatestValue::new();
+    latest.publish(controller.perception.run(&pair));
     let done = AtomicBool::new(false);
     let world_failed = AtomicBool::new(false);
     let TactileCompliance {
