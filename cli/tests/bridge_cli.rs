@@ -10,20 +10,28 @@ use serde_json::Value;
 /// frames late (stale ticks), which the first test counts.
 static ONE_RUN: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
-#[test]
-fn a_udp_run_moves_the_receivers_axes_and_leaves_them_stopped() {
-    let _one = ONE_RUN.lock().unwrap_or_else(|e| e.into_inner());
+/// Starts `tactile bridge-receiver` on a free loopback port for `seconds`,
+/// with `extra` arguments; returns it, its output after the first line, and
+/// the address it listens on.
+fn receiver(
+    seconds: &str,
+    extra: &[&str],
+) -> (
+    std::process::Child,
+    BufReader<std::process::ChildStdout>,
+    String,
+) {
     let mut rx = Command::new(env!("CARGO_BIN_EXE_tactile"))
         .args([
             "bridge-receiver",
             "--listen",
             "127.0.0.1:0",
             "--duration",
-            "30",
+            seconds,
             "--print-ms",
             "0",
-            "--json",
         ])
+        .args(extra)
         .stdout(Stdio::piped())
         .spawn()
         .expect("start the receiver");
@@ -36,22 +44,30 @@ fn a_udp_run_moves_the_receivers_axes_and_leaves_them_stopped() {
         .unwrap_or_else(|| panic!("first line {first:?}"))
         .to_string();
     assert!(addr.starts_with("127.0.0.1:"), "{addr}");
+    (rx, out, addr)
+}
 
-    let run = Command::new(env!("CARGO_BIN_EXE_tactile"))
+/// `tactile run` with a 3 N push on the robot behind `addr`, and `extra`.
+fn udp_run(addr: &str, extra: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_tactile"))
         .args([
             "run",
             "--embodiment",
             &format!("udp:{addr}"),
             "--push",
             "3,0,0",
-            "--seconds",
-            "1.0",
-            "--mode",
-            "fast",
-            "--json",
         ])
+        .args(extra)
         .output()
-        .expect("run tactile");
+        .expect("run tactile")
+}
+
+#[test]
+fn a_udp_run_moves_the_receivers_axes_and_leaves_them_stopped() {
+    let _one = ONE_RUN.lock().unwrap_or_else(|e| e.into_inner());
+    let (mut rx, out, addr) = receiver("30", &["--json"]);
+
+    let run = udp_run(&addr, &["--seconds", "1.0", "--mode", "fast", "--json"]);
     // The receiver ends with a last line on SIGINT.
     let _ = Command::new("kill")
         .args(["-INT", &rx.id().to_string()])
@@ -108,16 +124,7 @@ fn a_udp_run_moves_the_receivers_axes_and_leaves_them_stopped() {
 #[test]
 fn a_udp_run_with_nobody_listening_fails_with_one_line() {
     let silent = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_tactile"))
-        .args([
-            "run",
-            "--embodiment",
-            &format!("udp:{}", silent.local_addr().unwrap()),
-            "--push",
-            "3,0,0",
-        ])
-        .output()
-        .unwrap();
+    let out = udp_run(&silent.local_addr().unwrap().to_string(), &[]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.starts_with("tactile: error: cannot connect"), "{err}");
@@ -129,40 +136,9 @@ fn a_udp_run_with_nobody_listening_fails_with_one_line() {
 fn a_receiver_that_dies_mid_run_ends_the_run_with_one_line() {
     let _one = ONE_RUN.lock().unwrap_or_else(|e| e.into_inner());
     // The receiver quits after 1.5 s; the run asks for 10 s.
-    let mut rx = Command::new(env!("CARGO_BIN_EXE_tactile"))
-        .args([
-            "bridge-receiver",
-            "--listen",
-            "127.0.0.1:0",
-            "--duration",
-            "1.5",
-            "--print-ms",
-            "0",
-        ])
-        .stdout(Stdio::piped())
-        .spawn()
-        .expect("start the receiver");
-    let mut out = BufReader::new(rx.stdout.take().unwrap());
-    let mut first = String::new();
-    out.read_line(&mut first).unwrap();
-    let addr = first
-        .trim()
-        .strip_prefix("listening on ")
-        .unwrap()
-        .to_string();
+    let (mut rx, _out, addr) = receiver("1.5", &[]);
     let started = std::time::Instant::now();
-    let run = Command::new(env!("CARGO_BIN_EXE_tactile"))
-        .args([
-            "run",
-            "--embodiment",
-            &format!("udp:{addr}"),
-            "--push",
-            "3,0,0",
-            "--seconds",
-            "10",
-        ])
-        .output()
-        .expect("run tactile");
+    let run = udp_run(&addr, &["--seconds", "10"]);
     let took = started.elapsed();
     let _ = rx.wait();
     let err = String::from_utf8_lossy(&run.stderr);
