@@ -134,16 +134,17 @@ fn jogging_follows_the_velocity_within_a_bounded_lag() {
     // Two whole periods bring the ideal path back to the start; the
     // commanded one misses it by what the adapter's ticks cover differently:
     // the phase of its first and of its last tick against the test's 4 s
-    // (up to one tick each) and every tick the full window dropped, each
-    // worth at most 31.4 mm/s x 50 ms. (A fixed 1 mm failed a clean-clone
-    // run with no tick throttled: 1.4 mm is phase alone.)
+    // (up to one tick each) and every tick the full window dropped or the
+    // I/O thread woke too late for, each worth at most 31.4 mm/s x 50 ms.
+    // (A fixed 1 mm failed a clean-clone run with no tick throttled:
+    // 1.4 mm is phase alone.)
     let per_tick = a * w * 0.050;
-    let bound = (st.throttled_ticks + 2) as f64 * per_tick;
+    let lost = st.throttled_ticks + st.late_ticks;
+    let bound = (lost + 2) as f64 * per_tick;
     assert!(
         (c - p0).norm() <= bound,
-        "ended {:.2} mm from the start; {} throttled ticks allow {:.2} mm",
+        "ended {:.2} mm from the start; {lost} throttled or late ticks allow {:.2} mm",
         (c - p0).norm() * 1e3,
-        st.throttled_ticks,
         bound * 1e3
     );
     assert!(st.moves > 50 && st.reports > 20, "{st:?}");

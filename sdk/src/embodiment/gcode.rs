@@ -13,7 +13,8 @@
 //! Lag is bounded by flow control: the firmware answers `ok` to each line,
 //! and no more than `window` lines (2–4) are ever unanswered. A tick that
 //! finds the window full sends nothing (it is counted in
-//! [`GcodeStats::throttled_ticks`]): the gantry falls behind a velocity it
+//! [`GcodeStats::throttled_ticks`]; ticks the thread wakes too late for are
+//! [`GcodeStats::late_ticks`]): the gantry falls behind a velocity it
 //! cannot execute instead of building a backlog of old motion. The position
 //! comes from `M114`, polled every `poll_every` ticks while the window has
 //! room, one poll at a time.
@@ -342,6 +343,9 @@ pub struct GcodeStats {
     pub max_in_flight: u64,
     /// Ticks that sent no move because the window was full.
     pub throttled_ticks: u64,
+    /// Ticks lost because the I/O thread woke more than a cadence late
+    /// (their motion is not made up, as with throttled ticks).
+    pub late_ticks: u64,
     /// `M410` quick stops sent.
     pub quick_stops: u64,
     /// `M112` emergency stops sent.
@@ -1170,6 +1174,9 @@ impl Link {
             if now >= next_tick {
                 next_tick += cadence;
                 if next_tick < now {
+                    // Deadlines passed while this thread was not running.
+                    let lost = (now - next_tick).as_nanos() / cadence.as_nanos().max(1) + 1;
+                    self.stats.late_ticks += lost as u64;
                     next_tick = now + cadence;
                 }
                 if self.phase == Phase::Running {
