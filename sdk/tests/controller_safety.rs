@@ -260,3 +260,33 @@ fn after_a_stale_blip_the_motion_resumes_forwards() {
     }
     assert!(log[59].0.x > 0.05, "resumed: {:?}", log[59]);
 }
+
+/// The same with the hold not landing on zero: at 0.135 m/s one stale tick
+/// brakes the panda at -13 m/s² to 0.005 m/s; fresh answers must take it
+/// up again, not carry that braking past zero.
+#[test]
+fn a_stale_blip_that_does_not_reach_zero_never_reverses_either() {
+    let (mut stage, mut robot) = stage("panda");
+    let push = Vector3::new(0.14, 0.0, 0.0);
+    let t0 = 1_000_000_000u64;
+    let mut log = Vec::new();
+    for k in 0..80u64 {
+        let now = t0 + k * 10_000_000;
+        let capture = if k == 50 {
+            now - 70_000_000
+        } else {
+            now - 1_000_000
+        };
+        let r = stage
+            .step(answer(Some(push), capture, k + 1), now, &mut robot)
+            .unwrap();
+        robot.step(0.01, &Vector3::zeros());
+        log.push((r.velocity, r.hold));
+    }
+    assert_eq!(log[50].1, Hold::Stale);
+    assert!(log[49].0.x > 0.13, "{:?}", log[49]);
+    assert!(log[50].0.x > 0.0 && log[50].0.x < 0.02, "{:?}", log[50]);
+    for (k, (v, _)) in log.iter().enumerate() {
+        assert!(v.x >= 0.0, "tick {k}: commanded {v:?} against the push");
+    }
+}

@@ -47,8 +47,10 @@ impl Default for ShapingConfig {
             // A 30 Hz stream's newest answer is up to a frame period (33 ms)
             // plus the capture-to-answer latency old: 60 ms leaves 27 ms for
             // transport, perception and the policy (compat mode takes 16 ms
-            // of that). A stream that stops is held within 60 ms plus the
-            // braking ramp, which keeps a stop under 100 ms.
+            // of that). A stream that stops is noticed at the first command
+            // tick after 60 ms and braked at the robot's own limits: at
+            // 100 Hz that is zero within about 90 ms; a 20 Hz robot that
+            // needs two ticks to brake takes up to 60 + 2 x 50 = 160 ms.
             stale_after_s: 0.06,
             wall_margin_m: 0.002,
         }
@@ -162,6 +164,14 @@ impl VelocityShaper {
         };
         if goal.norm() > limits.max_speed {
             goal *= limits.max_speed / goal.norm();
+        }
+        // The tracker's state stays within the limits it now works to: a
+        // hold brakes at the robot's own, larger ones, and that braking
+        // acceleration kept once the normal limits return would carry the
+        // velocity past zero, against the policy.
+        let a = self.accel.norm();
+        if a > limits.max_accel {
+            self.accel *= limits.max_accel / a;
         }
         self.brake_for_walls(&mut goal, position, workspace, &limits);
         let mut v = self.track(goal, dt, &limits);
