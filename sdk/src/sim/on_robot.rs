@@ -78,6 +78,15 @@ struct WorldOutcome {
     result: Result<()>,
 }
 
+/// Sets its flag when dropped (also while a panic unwinds).
+struct SetOnDrop<'a>(&'a std::sync::atomic::AtomicBool);
+
+impl Drop for SetOnDrop<'_> {
+    fn drop(&mut self) {
+        self.0.store(true, std::sync::atomic::Ordering::Relaxed);
+    }
+}
+
 /// Locks a mutex whose holder cannot leave it half-written (plain `Copy`
 /// data), poisoned or not.
 fn lock<T>(m: &std::sync::Mutex<T>) -> std::sync::MutexGuard<'_, T> {
@@ -115,6 +124,12 @@ fn run_on<P: Policy>(
             return Err(e);
         }
     };
+    // The tare pair is a real observation (nobody pushing yet): answer it,
+    // so the first ticks command rest rather than hold stale until the
+    // world's thread has rendered and perceived its first frame. (Before
+    // the clock starts: the first inference is the slow, cold one.)
+    let latest = crate::controller::LatestValue::new();
+    latest.publish(controller.perception.run(&pair));
     let rate_hz = robot.capabilities().rate_hz;
     let period = std::time::Duration::from_secs_f64(1.0 / rate_hz);
     let t0_ns = world.time_ns();
@@ -139,13 +154,8 @@ fn run_on<P: Policy>(
         human_force: world.human_force(),
         released: world.operator_released(),
     });
-    // The tare pair is a real observation (nobody pushing yet): answer it,
-    // so the first ticks command rest rather than hold stale until the
-    // world's thread has rendered and perceived its first frame.
-    let latest = crate::controller::LatestValue::new();
-    latest.publish(controller.perception.run(&pair));
     let done = AtomicBool::new(false);
-    let world_failed = AtomicBool::new(false);
+    let world_ended = AtomicBool::new(false);
     let TactileCompliance {
         perception,
         command,
@@ -155,6 +165,9 @@ fn run_on<P: Policy>(
         let world_thread = std::thread::Builder::new()
             .name("tactile-world".into())
             .spawn_scoped(scope, || {
+                // Tells the command loop the world is gone however this
+                // thread ends: done, an error, or a panic unwinding.
+                let _ended = SetOnDrop(&world_ended);
                 let mut frames = 0;
                 let mut skipped = 0;
                 let result = (|| -> Result<()> {
@@ -183,9 +196,6 @@ fn run_on<P: Policy>(
                     }
                     Ok(())
                 })();
-                if result.is_err() {
-                    world_failed.store(true, Ordering::Relaxed);
-                }
                 WorldOutcome {
                     frames,
                     skipped,
@@ -193,34 +203,34 @@ fn run_on<P: Policy>(
                 }
             });
         let mut runner = crate::controller::runner::FixedRateRunner::new(period);
-        let mut commanded = Ok(());
-        while !world_failed.load(Ordering::Relaxed) {
-            let tick = runner.wait();
-            let now = tick.start_ns - origin_ns;
-            if now >= end_ns {
-                break;
+        // The command loop; a panic in it (none is expected) still ends
+        // in the stop below.
+        let looped = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| -> Result<()> {
+            if world_thread.is_err() {
+                return Ok(());
             }
-            let step = command
-                .step(latest.latest(), now, robot)
-                .and_then(|report| Ok((report, robot.state()?)));
-            let (report, state) = match step {
-                Ok(step) => step,
-                Err(e) => {
-                    commanded = Err(e);
+            while !world_ended.load(Ordering::Relaxed) {
+                let tick = runner.wait();
+                let now = tick.start_ns - origin_ns;
+                if now >= end_ns {
                     break;
                 }
-            };
-            let human_force = {
-                let mut t = lock(&twin);
-                t.state = state;
-                t.human_force
-            };
-            let t_s = (now - t0_ns) as f64 * 1e-9;
-            log.command_tick(t_s, &report, &state.position, &human_force);
-        }
+                let report = command.step(latest.latest(), now, robot)?;
+                let state = robot.state()?;
+                let human_force = {
+                    let mut t = lock(&twin);
+                    t.state = state;
+                    t.human_force
+                };
+                let t_s = (now - t0_ns) as f64 * 1e-9;
+                log.command_tick(t_s, &report, &state.position, &human_force);
+            }
+            Ok(())
+        }));
         // Stop first: the world's thread may be mid-frame for a while yet.
         let stopped = command.stop(robot);
         done.store(true, Ordering::Relaxed);
+        let commanded = looped.unwrap_or(Err(Error::Internal("the command loop panicked")));
         let failed = |why| WorldOutcome {
             frames: 0,
             skipped: 0,
@@ -234,9 +244,10 @@ fn run_on<P: Policy>(
         };
         (commanded, stopped, outcome, runner.missed_deadlines())
     });
+    // A robot that may still be moving is the first thing to report.
+    stopped?;
     commanded?;
     outcome.result?;
-    stopped?;
     log.frames = outcome.frames;
     log.frames_skipped = outcome.skipped;
     log.missed = missed;

@@ -190,10 +190,10 @@ pub struct World {
 impl World {
     /// Builds the world.
     pub fn new(config: WorldConfig) -> Result<Self> {
-        if !(config.physics_dt_s > 0.0 && config.physics_dt_s <= 0.01) {
+        if !(config.physics_dt_s >= 1e-6 && config.physics_dt_s <= 0.01) {
             return Err(Error::invalid(
                 "physics_dt_s",
-                format!("{} (need 0 < dt <= 0.01 s)", config.physics_dt_s),
+                format!("{} (need 1 us <= dt <= 0.01 s)", config.physics_dt_s),
             ));
         }
         config.object.validate()?;
