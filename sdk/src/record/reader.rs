@@ -98,28 +98,46 @@ fn decode_frame(data: &[u8], log_time: u64, topic: &str) -> Result<RecordedFrame
     })
 }
 
-fn decode_compressed_frame(data: &[u8], log_time: u64, topic: &str) -> Result<RecordedFrame> {
-    let msg = messages::decode_compressed_image(data)?;
-    let image = crate::image_io::decode_compressed(msg.data).map_err(|reason| {
-        Error::invalid(
-            "recorded image",
-            format!("{topic}: format {:?}: {reason}", msg.format),
-        )
-    })?;
-    Ok(RecordedFrame {
-        capture_ns: msg.header.stamp_ns,
-        receive_ns: log_time,
-        image,
-    })
+/// A compressed image as read: decoded only if its side has no raw images.
+struct Packed {
+    capture_ns: u64,
+    receive_ns: u64,
+    sequence: u32,
+    topic: &'static str,
+    format: String,
+    file: Vec<u8>,
 }
 
-/// Frames read from the compressed topics: a side's are used only when it
-/// has no raw ones (a file may carry both, as `ros2 bag` with
+impl Packed {
+    fn decode(&self) -> Result<RecordedFrame> {
+        let image = crate::image_io::decode_compressed(&self.file).map_err(|reason| {
+            Error::invalid(
+                "recorded image",
+                format!("{}: format {:?}: {reason}", self.topic, self.format),
+            )
+        })?;
+        Ok(RecordedFrame {
+            capture_ns: self.capture_ns,
+            receive_ns: self.receive_ns,
+            image,
+        })
+    }
+}
+
+/// Images read from the compressed topics: a side's are decoded and used
+/// only when it has no raw ones (a file may carry both, as `ros2 bag` with
 /// image_transport does).
 #[derive(Default)]
 struct CompressedFrames {
-    frames: [Vec<RecordedFrame>; 2],
-    bases: [Vec<RecordedFrame>; 2],
+    frames: [Vec<Packed>; 2],
+    bases: [Vec<Packed>; 2],
+}
+
+/// What the compressed images of a file may decode to, at most: 64 times
+/// the file, and at least 256 MiB (a few seconds of GelSlim pairs). A
+/// small file of highly compressible images must not claim the machine.
+fn decoded_budget(file_bytes: usize) -> usize {
+    file_bytes.saturating_mul(64).max(256 << 20)
 }
 
 impl Recording {
@@ -139,6 +157,12 @@ impl Recording {
 
     /// Reads a recording held in memory; `name` names it in errors.
     pub fn from_bytes(bytes: &[u8], name: &str) -> Result<Recording> {
+        Recording::from_bytes_within(bytes, name, decoded_budget(bytes.len()))
+    }
+
+    /// As [`Recording::from_bytes`], its compressed images decoding to at
+    /// most about `budget` bytes.
+    fn from_bytes_within(bytes: &[u8], name: &str, budget: usize) -> Result<Recording> {
         let decode = |reason: String| Error::Decode {
             path: name.into(),
             reason,
@@ -176,15 +200,27 @@ impl Recording {
                 "the file ends without its footer after {count} messages (cut short?)"
             ));
         }
+        let mut decoded = 0usize;
         for side in 0..2 {
             for (raw, packed) in [
-                (&mut rec.frames[side], &mut compressed.frames[side]),
-                (&mut rec.bases[side], &mut compressed.bases[side]),
+                (&mut rec.frames[side], &compressed.frames[side]),
+                (&mut rec.bases[side], &compressed.bases[side]),
             ] {
-                if raw.is_empty() {
-                    *raw = std::mem::take(packed);
-                } else {
+                if !raw.is_empty() {
                     rec.ignored_messages += packed.len() as u64;
+                    continue;
+                }
+                for p in packed {
+                    if decoded > budget {
+                        return Err(decode(format!(
+                            "its compressed images decode to more than {budget} bytes"
+                        )));
+                    }
+                    let frame = p
+                        .decode()
+                        .map_err(|e| decode(format!("{} message {}: {e}", p.topic, p.sequence)))?;
+                    decoded += frame.image.as_bytes().len();
+                    raw.push(frame);
                 }
             }
         }
@@ -233,21 +269,32 @@ impl Recording {
             .map(|(_, base, packed)| (side, base, packed))
         });
         if let Some((side, base, packed)) = image {
-            let frame = if packed {
+            if packed {
                 known(COMPRESSED_IMAGE)?;
-                decode_compressed_frame(data, message.log_time, topic)
+                let msg = messages::decode_compressed_image(data).map_err(wrap)?;
+                let (list, topic) = if base {
+                    (&mut compressed.bases, compressed_base_topic(side))
+                } else {
+                    (&mut compressed.frames, compressed_image_topic(side))
+                };
+                list[side.index()].push(Packed {
+                    capture_ns: msg.header.stamp_ns,
+                    receive_ns: message.log_time,
+                    sequence: message.sequence,
+                    topic,
+                    format: msg.format.to_string(),
+                    file: msg.data.to_vec(),
+                });
             } else {
                 known(IMAGE)?;
-                decode_frame(data, message.log_time, topic)
+                let frame = decode_frame(data, message.log_time, topic).map_err(wrap)?;
+                let list = if base {
+                    &mut self.bases
+                } else {
+                    &mut self.frames
+                };
+                list[side.index()].push(frame);
             }
-            .map_err(wrap)?;
-            let list = match (base, packed) {
-                (false, false) => &mut self.frames,
-                (true, false) => &mut self.bases,
-                (false, true) => &mut compressed.frames,
-                (true, true) => &mut compressed.bases,
-            };
-            list[side.index()].push(frame);
         } else if topic == TWIST_TOPIC {
             known(TWIST_STAMPED)?;
             let (h, linear, _) = messages::decode_vectors(data, TWIST_STAMPED).map_err(wrap)?;
@@ -606,6 +653,46 @@ mod tests {
         assert_eq!(rec.frames[0][0].image, a, "left: the raw image");
         assert_eq!(rec.frames[1][0].image, b, "right: only compressed");
         assert_eq!(rec.ignored_messages, 1);
+    }
+
+    #[test]
+    fn a_side_with_raw_images_never_decodes_its_compressed_copies() {
+        let a = picture(8, 10, 1);
+        let t = 5_000_000_000;
+        let msgs = vec![
+            ("/gelslim/left/image", IMAGE, t, raw(t, &a)),
+            ("/gelslim/right/image", IMAGE, t, raw(t, &a)),
+            (
+                LEFT,
+                COMPRESSED_IMAGE,
+                t,
+                compressed(t, "jpeg", b"not a JPEG"),
+            ),
+        ];
+        let rec = Recording::from_bytes(&mcap_file(&msgs), "raw-and-junk.mcap").unwrap();
+        assert_eq!(rec.frames[0][0].image, a);
+        assert_eq!(rec.ignored_messages, 1);
+    }
+
+    #[test]
+    fn compressed_images_decode_within_a_budget() {
+        assert_eq!(decoded_budget(1 << 20), 256 << 20);
+        assert_eq!(decoded_budget(100 << 20), 6400 << 20);
+        // Each 24 x 32 frame decodes to 2304 bytes.
+        let file = png_file(&picture(24, 32, 5));
+        let msgs: Vec<_> = (0..3u64)
+            .map(|k| (LEFT, COMPRESSED_IMAGE, k, compressed(k, "png", &file)))
+            .collect();
+        let bytes = mcap_file(&msgs);
+        assert_eq!(
+            Recording::from_bytes_within(&bytes, "b", 3 * 2304)
+                .unwrap()
+                .frames[0]
+                .len(),
+            3
+        );
+        let e = Recording::from_bytes_within(&bytes, "b", 2000).unwrap_err();
+        assert!(e.to_string().contains("more than 2000 bytes"), "{e}");
     }
 
     #[test]
