@@ -53,15 +53,23 @@ pub struct Args {
     out: PathBuf,
 }
 
-/// Where the shipped models live: $TACTILE_MODELS, else the source tree's
-/// `models/` (the CLI runs from a checkout, through `make demo`).
+/// Where the shipped models live: $TACTILE_MODELS; else the source tree's
+/// `models/` (the CLI runs from a checkout, through `make demo`); else, for
+/// a binary installed beside the library, `PREFIX/share/tactile/models`.
 pub(crate) fn models_dir() -> PathBuf {
-    std::env::var_os("TACTILE_MODELS")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            let cli = Path::new(env!("CARGO_MANIFEST_DIR"));
-            cli.parent().unwrap_or(cli).join("models")
-        })
+    if let Some(dir) = std::env::var_os("TACTILE_MODELS") {
+        return PathBuf::from(dir);
+    }
+    let cli = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let checkout = cli.parent().unwrap_or(cli).join("models");
+    if checkout.is_dir() {
+        return checkout;
+    }
+    std::env::current_exe()
+        .ok()
+        .and_then(|exe| Some(exe.parent()?.parent()?.join("share/tactile/models")))
+        .filter(|dir| dir.is_dir())
+        .unwrap_or(checkout)
 }
 
 /// The default policy: $TACTILE_MODEL, else `models/hhd-sfe-pt.onnx`.
@@ -192,8 +200,9 @@ pub fn run(args: &Args) -> Result<()> {
         use rayon::prelude::*;
         jobs.par_iter()
             .map_init(
-                // One ONNX Runtime session per method, loaded when first
-                // needed, for each run of jobs a worker takes.
+                // ONNX Runtime sessions, one per method, loaded when first
+                // needed and kept for the jobs of one rayon split (rayon
+                // may make more splits than there are workers).
                 || -> Vec<Option<OnnxPolicy>> { (0..methods.len()).map(|_| None).collect() },
                 |sessions, &(m, p, g)| -> Result<TrialReport> {
                     let method = &methods[m];

@@ -358,8 +358,9 @@ pub fn from_recording(
 }
 
 /// Runs `job(k)` for `k` in `0..count` on `workers` threads (a rayon pool
-/// of that size) and returns the results in order of `k`, or the first
-/// error; `done` is called after each job.
+/// of that size) and returns the results in order of `k`, or one of the
+/// errors (rayon stops taking jobs after an error); `done` is called after
+/// each job.
 pub fn parallel_map<T: Send>(
     count: usize,
     workers: usize,

@@ -1174,9 +1174,11 @@ impl Link {
             if now >= next_tick {
                 next_tick += cadence;
                 if next_tick < now {
-                    // Deadlines passed while this thread was not running.
-                    let lost = (now - next_tick).as_nanos() / cadence.as_nanos().max(1) + 1;
-                    self.stats.late_ticks += lost as u64;
+                    if self.phase == Phase::Running {
+                        // Deadlines passed while this thread was not running.
+                        let lost = (now - next_tick).as_nanos() / cadence.as_nanos().max(1) + 1;
+                        self.stats.late_ticks += lost as u64;
+                    }
                     next_tick = now + cadence;
                 }
                 if self.phase == Phase::Running {
