@@ -227,6 +227,31 @@ fn a_ramp_to_zero_ends_at_exactly_zero() {
     );
 }
 
+/// `ticks` panda ticks at 10 ms with a fresh `push` answer, except that
+/// tick `blip` sees one 70 ms old (frames came late); commanded velocities
+/// and holds. Fails if any tick commands motion against the push.
+fn stale_blip(push: f64, blip: u64, ticks: u64) -> Vec<(Vector3<f64>, Hold)> {
+    let (mut stage, mut robot) = stage("panda");
+    let t0 = 1_000_000_000u64;
+    let log: Vec<_> = (0..ticks)
+        .map(|k| {
+            let now = t0 + k * 10_000_000;
+            let age = if k == blip { 70_000_000 } else { 1_000_000 };
+            let tool = Some(Vector3::new(push, 0.0, 0.0));
+            let r = stage
+                .step(answer(tool, now - age, k + 1), now, &mut robot)
+                .unwrap();
+            robot.step(0.01, &Vector3::zeros());
+            (r.velocity, r.hold)
+        })
+        .collect();
+    assert_eq!(log[blip as usize].1, Hold::Stale);
+    for (k, (v, _)) in log.iter().enumerate() {
+        assert!(v.x >= 0.0, "tick {k}: commanded {v:?} against the push");
+    }
+    log
+}
+
 /// A stale blip mid-motion: the hold brakes at the robot's own limits and
 /// lands on zero; when fresh answers return the motion must resume along
 /// the push. The tracker used to keep the braking acceleration (-6 m/s² on
@@ -234,30 +259,9 @@ fn a_ramp_to_zero_ends_at_exactly_zero() {
 /// commanded the robot backwards, against the push.
 #[test]
 fn after_a_stale_blip_the_motion_resumes_forwards() {
-    let (mut stage, mut robot) = stage("panda");
-    let push = Vector3::new(0.1, 0.0, 0.0);
-    let t0 = 1_000_000_000u64;
-    let mut log = Vec::new();
-    for k in 0..60u64 {
-        let now = t0 + k * 10_000_000;
-        // Tick 30 sees an answer 70 ms old (frames came late).
-        let capture = if k == 30 {
-            now - 70_000_000
-        } else {
-            now - 1_000_000
-        };
-        let r = stage
-            .step(answer(Some(push), capture, k + 1), now, &mut robot)
-            .unwrap();
-        robot.step(0.01, &Vector3::zeros());
-        log.push((r.velocity, r.hold));
-    }
-    assert_eq!(log[30].1, Hold::Stale);
+    let log = stale_blip(0.1, 30, 60);
     assert_eq!(log[30].0, Vector3::zeros(), "the hold landed on zero");
     assert!(log[29].0.x > 0.05, "{:?}", log[29]);
-    for (k, (v, _)) in log.iter().enumerate() {
-        assert!(v.x >= 0.0, "tick {k}: commanded {v:?} against the push");
-    }
     assert!(log[59].0.x > 0.05, "resumed: {:?}", log[59]);
 }
 
@@ -266,27 +270,7 @@ fn after_a_stale_blip_the_motion_resumes_forwards() {
 /// up again, not carry that braking past zero.
 #[test]
 fn a_stale_blip_that_does_not_reach_zero_never_reverses_either() {
-    let (mut stage, mut robot) = stage("panda");
-    let push = Vector3::new(0.14, 0.0, 0.0);
-    let t0 = 1_000_000_000u64;
-    let mut log = Vec::new();
-    for k in 0..80u64 {
-        let now = t0 + k * 10_000_000;
-        let capture = if k == 50 {
-            now - 70_000_000
-        } else {
-            now - 1_000_000
-        };
-        let r = stage
-            .step(answer(Some(push), capture, k + 1), now, &mut robot)
-            .unwrap();
-        robot.step(0.01, &Vector3::zeros());
-        log.push((r.velocity, r.hold));
-    }
-    assert_eq!(log[50].1, Hold::Stale);
+    let log = stale_blip(0.14, 50, 80);
     assert!(log[49].0.x > 0.13, "{:?}", log[49]);
     assert!(log[50].0.x > 0.0 && log[50].0.x < 0.02, "{:?}", log[50]);
-    for (k, (v, _)) in log.iter().enumerate() {
-        assert!(v.x >= 0.0, "tick {k}: commanded {v:?} against the push");
-    }
 }
