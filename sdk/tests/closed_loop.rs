@@ -220,3 +220,23 @@ fn late_frames_are_skipped_to_the_newest() {
     assert_eq!(pair.left.capture_ns, 100_000_000);
     assert_eq!(world.skip_late_frames(), 0);
 }
+
+/// The stale-sensor stop at other fault phases than a frame boundary: a
+/// 100 Hz robot is at zero within 100 ms; a 20 Hz one, which sees the stale
+/// answer only at its ticks and brakes over two of them, within
+/// stale_after + 2 ticks = 160 ms (ShapingConfig's comment).
+#[test]
+fn the_stale_stop_holds_its_bound_at_every_fault_phase() {
+    for (name, bound_ms) in [("panda", 100.0), ("gantry3d", 160.0)] {
+        for at_s in [0.805, 0.817, 0.829] {
+            let fault = Fault {
+                kind: FaultKind::StaleSensor,
+                at_s,
+            };
+            let (_, report) = push_run(name, Vector3::new(0.0, 0.0, -3.0), 1.2, vec![fault]);
+            let ms = report.faults[0].stopped_within_ms.expect("the robot stops");
+            eprintln!("{name}: fault at {at_s} s, stopped within {ms:.0} ms");
+            assert!(ms <= bound_ms + 1e-6, "{name} at {at_s}: {ms} ms");
+        }
+    }
+}
