@@ -45,9 +45,13 @@ train-check: setup
 lint: setup
 	$(CARGO) fmt --all -- --check
 	$(CARGO) clippy --workspace --all-targets --quiet -- -D warnings
+	$(CARGO) clippy -p tactile --no-default-features --all-targets --quiet -- -D warnings
 
 test: lint
 	$(CARGO) test --workspace --quiet
+	@echo "the core alone (tactile --no-default-features): pipeline, policy, controller;" \
+		"skipped there, needing features: pipeline_reference, opencv_parity (record, opencv), gcode_wire, gcode_virtual_printer (gcode)"
+	$(CARGO) test -p tactile --no-default-features --quiet
 	$(VENV_PY) bench/python_pipeline.py --check
 	TACTILE_BIN=target/debug/tactile $(VENV_PY) -m pytest -q tests/python
 	$(MAKE) --no-print-directory test-cpp test-python check-abi
@@ -127,7 +131,7 @@ bench: setup
 	$(CARGO) build --release --quiet -p tactile-cli
 	target/release/tactile bench
 	$(VENV_PY) bench/compare.py --tactile target/release/tactile
-	$(CARGO) bench -p tactile --bench perception
+	$(CARGO) bench -p tactile-sim --bench perception
 
 compare: setup
 	$(CARGO) build --release --quiet -p tactile-cli

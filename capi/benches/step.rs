@@ -9,15 +9,16 @@ use std::hint::black_box;
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::Vector3;
 use sdk::controller::{CommandStage, Published, ShapingConfig, TactileVelocity};
-use sdk::embodiment::profiles::Profile;
 use sdk::embodiment::{Capabilities, Command, Embodiment, EmbodimentState, WorkspaceBox};
 use sdk::frame::SensorId;
 use sdk::perception::PipelineConfig;
 use sdk::sensor::TactileSensor;
-use sdk::sensor::synthetic::{SyntheticConfig, SyntheticGelSlim};
 use tactile::controller::*;
 use tactile::policy::*;
 use tactile::status::tactile_status;
+use tactile_sim::DEMONSTRATION_DAMPING;
+use tactile_sim::profile::Profile;
+use tactile_sim::synthetic::{SyntheticConfig, SyntheticGelSlim};
 
 /// A host robot on the Rust side: records what it is told (as the C
 /// API's adapter does).
@@ -31,20 +32,20 @@ impl Embodiment for Host {
         "host"
     }
     fn workspace(&self) -> WorkspaceBox {
-        self.profile.workspace
+        self.profile.robot.workspace
     }
     fn capabilities(&self) -> Capabilities {
         Capabilities {
-            kind: self.profile.kind,
-            rate_hz: self.profile.rate_hz,
-            limits: self.profile.limits,
+            kind: self.profile.robot.kind,
+            rate_hz: self.profile.robot.rate_hz,
+            limits: self.profile.robot.limits,
         }
     }
     fn state(&mut self) -> sdk::Result<EmbodimentState> {
         Ok(EmbodimentState {
-            position: self.profile.workspace.centre(),
+            position: self.profile.robot.workspace.centre(),
             velocity: Vector3::zeros(),
-            tool_to_base: self.profile.tool_to_base,
+            tool_to_base: self.profile.robot.tool_to_base,
             time_ns: 0,
         })
     }
@@ -79,7 +80,9 @@ fn step_overhead(c: &mut Criterion) {
 
     // C ABI: a controller fed one pair so its answer is fresh.
     let pipeline = PipelineConfig::default();
-    let model = sdk::sim::reference_policy_model(&pipeline, &profile.grasp, 30.0).unwrap();
+    let model =
+        tactile_sim::reference_policy_model(&pipeline, &profile.grasp, DEMONSTRATION_DAMPING)
+            .unwrap();
     let path = std::env::temp_dir().join(format!("tactile-step-bench-{}.onnx", std::process::id()));
     std::fs::write(&path, model).unwrap();
     let cpath = std::ffi::CString::new(path.to_str().unwrap()).unwrap();
@@ -123,7 +126,7 @@ fn step_overhead(c: &mut Criterion) {
             std::ptr::null_mut(),
         );
     }
-    let centre = profile.workspace.centre();
+    let centre = profile.robot.workspace.centre();
     let state = tactile_robot_state {
         position: centre.into(),
         velocity: [0.0; 3],

@@ -7,15 +7,17 @@ use std::sync::Mutex;
 
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use sdk::controller::{CommandStage, Hold, LatestValue, PerceptionStage, ShapingConfig};
-use sdk::embodiment::profiles::Profile;
+
 use sdk::embodiment::{
-    Capabilities, Command, CommandKind, Embodiment, EmbodimentState, Limits, WorkspaceBox,
+    Capabilities, Command, CommandKind, Embodiment, EmbodimentState, Limits, RobotDescription,
+    WorkspaceBox,
 };
 use sdk::frame::{Frame, SensorId};
 use sdk::policy::{OnnxOptions, OnnxPolicy, Policy};
 use sdk::sensor::FramePair;
-use sdk::sim::{
-    Fault, FaultKind, GoalSeeking, Operator, WorldConfig, reference_policy_model, run_closed_loop,
+use tactile_sim::{
+    DEMONSTRATION_DAMPING, Fault, FaultKind, GoalSeeking, Operator, Profile, WorldConfig,
+    reference_policy_model, run_closed_loop,
 };
 
 use crate::args::{options, out, slice, string};
@@ -149,26 +151,26 @@ fn shaping_default() -> tactile_shaping {
     }
 }
 
-fn robot_of(profile: &Profile) -> tactile_robot {
-    let r = profile.tool_to_base.matrix();
+fn robot_of(robot: &RobotDescription) -> tactile_robot {
+    let r = robot.tool_to_base.matrix();
     tactile_robot {
-        command_kind: match profile.kind {
+        command_kind: match robot.kind {
             CommandKind::Velocity => TACTILE_COMMAND_VELOCITY,
             CommandKind::DeltaPose => TACTILE_COMMAND_DELTA_POSE,
         },
-        rate_hz: profile.rate_hz,
-        max_speed: profile.limits.max_speed,
-        max_accel: profile.limits.max_accel,
-        max_jerk: profile.limits.max_jerk,
-        workspace_min: profile.workspace.min,
-        workspace_max: profile.workspace.max,
+        rate_hz: robot.rate_hz,
+        max_speed: robot.limits.max_speed,
+        max_accel: robot.limits.max_accel,
+        max_jerk: robot.limits.max_jerk,
+        workspace_min: robot.workspace.min,
+        workspace_max: robot.workspace.max,
         tool_to_base: std::array::from_fn(|i| r[(i / 3, i % 3)]),
     }
 }
 
 impl Default for tactile_controller_options {
     fn default() -> Self {
-        let panda = Profile::by_name("panda").map(|p| robot_of(&p));
+        let panda = Profile::by_name("panda").map(|p| robot_of(&p.robot));
         tactile_controller_options {
             struct_size: std::mem::size_of::<Self>() as u32,
             pipeline: tactile_pipeline_options::default(),
@@ -325,7 +327,7 @@ pub unsafe extern "C" fn tactile_robot_from_profile(
         let name = unsafe { string(name, "name") }?;
         // SAFETY: writable as documented.
         let robot = unsafe { out(robot, "robot") }?;
-        *robot = robot_of(&Profile::by_name(name)?);
+        *robot = robot_of(&Profile::by_name(name)?.robot);
         Ok(())
     })
 }
@@ -740,7 +742,7 @@ pub unsafe extern "C" fn tactile_sim_run(
                 mode,
                 ..Default::default()
             };
-            let model = reference_policy_model(&pipeline, &profile.grasp, 30.0)?;
+            let model = reference_policy_model(&pipeline, &profile.grasp, DEMONSTRATION_DAMPING)?;
             let mut p =
                 OnnxPolicy::from_bytes("reference", &model, &pipeline, &OnnxOptions::default())?;
             run(pipeline, profile, &mut p)?

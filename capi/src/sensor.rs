@@ -6,7 +6,7 @@ use std::ffi::c_char;
 use sdk::frame::Frame;
 use sdk::sensor::TactileSensor;
 use sdk::sensor::camera::{CameraConfig, CameraSensor, CameraSource};
-use sdk::sensor::synthetic::{ContactLoad, SyntheticConfig, SyntheticGelSlim};
+use tactile_sim::synthetic::{ContactLoad, SyntheticConfig, SyntheticGelSlim};
 
 use crate::args::{out, slice_mut, string};
 use crate::handle::{self, Kind};

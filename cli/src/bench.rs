@@ -4,8 +4,8 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
-use tactile::bench::{BenchOptions, BenchReport, Stats, synthetic_pairs};
 use tactile::image_io::read_sample_pairs;
+use tactile_sim::bench::{BenchOptions, BenchReport, Stats, synthetic_pairs};
 
 use crate::output::{print_json, print_text};
 
@@ -47,7 +47,8 @@ pub fn run(args: &Args) -> Result<()> {
         warmup: args.warmup,
         parallel: !args.serial,
     };
-    let report = tactile::bench::run(&pairs, &input, options).context("running the benchmark")?;
+    let report =
+        tactile_sim::bench::run(&pairs, &input, options).context("running the benchmark")?;
     if args.json {
         print_json(&report)
     } else {

@@ -8,11 +8,11 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use serde::Serialize;
-use tactile::embodiment::profiles::Profile;
 use tactile::embodiment::udp::bridge::receiver::{
     AxisLimits, ReceiverConfig, ReceiverHandle, Snapshot,
 };
 use tactile::embodiment::udp::bridge::wire::ReceiverState;
+use tactile_sim::profile::Profile;
 
 use crate::output::{print_json, print_text};
 
@@ -124,13 +124,13 @@ pub fn run(args: &Args) -> Result<()> {
     config.watchdog = Duration::from_millis(args.watchdog_ms);
     config.max_age = Duration::from_millis(args.max_age_ms);
     config.limits = AxisLimits {
-        max_speed: profile.limits.max_speed,
-        max_accel: profile.limits.max_accel,
-        min: profile.workspace.min,
-        max: profile.workspace.max,
+        max_speed: profile.robot.limits.max_speed,
+        max_accel: profile.robot.limits.max_accel,
+        min: profile.robot.workspace.min,
+        max: profile.robot.workspace.max,
         ..AxisLimits::default()
     };
-    config.start = profile.workspace.centre().into();
+    config.start = profile.robot.workspace.centre().into();
     if !args.allow.is_empty() {
         config.allow = args.allow.clone();
     }

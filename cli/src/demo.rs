@@ -10,12 +10,12 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use plotters::prelude::*;
 use serde::Serialize;
-use tactile::embodiment::profiles::Profile;
-use tactile::eval::{TrialReport, TrialSpec, goals, run_trial};
 use tactile::perception::PipelineConfig;
 use tactile::policy::{
     ModelMetadata, OnnxOptions, OnnxPolicy, mlp_model, pipeline_for_model, read_metadata_props,
 };
+use tactile_sim::eval::{TrialReport, TrialSpec, goals, run_trial};
+use tactile_sim::profile::Profile;
 
 use crate::output::print_text;
 
@@ -217,14 +217,15 @@ pub fn run(args: &Args) -> Result<()> {
                     let policy = sessions[m].as_mut().context("no session")?;
                     let profile = &profiles[p];
                     let spec = TrialSpec {
-                        goal: goals(&profile.workspace)[g],
+                        goal: goals(&profile.robot.workspace)[g],
                         pipeline: method.pipeline,
                         trial: g,
                         seed: args.seed + g as u64,
                         seconds: args.seconds,
                     };
-                    let report = run_trial(profile, &spec, policy, None)
-                        .with_context(|| format!("{} on {} goal {g}", method.name, profile.name));
+                    let report = run_trial(profile, &spec, policy, None).with_context(|| {
+                        format!("{} on {} goal {g}", method.name, profile.robot.name)
+                    });
                     bar.inc(1);
                     report
                 },
@@ -294,7 +295,9 @@ pub fn run(args: &Args) -> Result<()> {
     for (p, profile) in profiles.iter().enumerate() {
         let ts: Vec<TrialReport> = (0..3).map(|g| at(main_index, p, g).clone()).collect();
         crate::eval::draw_trajectories(
-            &args.out.join(format!("trajectories_{}.svg", profile.name)),
+            &args
+                .out
+                .join(format!("trajectories_{}.svg", profile.robot.name)),
             profile,
             &ts,
             fonts,

@@ -6,11 +6,11 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use plotters::prelude::*;
 use serde::Serialize;
-use tactile::embodiment::profiles::Profile;
-use tactile::eval::{Aggregate, TrialReport, TrialSpec, goals, run_trial};
 use tactile::frame::SensorId;
 use tactile::perception::Mode;
 use tactile::record::{Recorder, RecorderOptions, Recording};
+use tactile_sim::eval::{Aggregate, TrialReport, TrialSpec, goals, run_trial};
+use tactile_sim::profile::Profile;
 
 use crate::output::{print_json, print_text};
 
@@ -69,7 +69,7 @@ struct Report<'a> {
 
 pub fn run(args: &Args) -> Result<()> {
     let profile = crate::run::sim_profile(&args.embodiment)?;
-    let name = profile.name;
+    let name = profile.robot.name.clone();
     if profile.viscous.is_some() {
         bail!(
             "{name} is the demonstration robot; evaluate a student (panda, gantry3d, lbr_med, duaro1)"
@@ -78,7 +78,7 @@ pub fn run(args: &Args) -> Result<()> {
     if args.trials == 0 || !(args.seconds.is_finite() && args.seconds > 0.0) {
         bail!("--trials must be at least 1 and --seconds positive");
     }
-    let goal = goals(&profile.workspace)[args.goal as usize];
+    let goal = goals(&profile.robot.workspace)[args.goal as usize];
     let (mut policy, pipeline, policy_name) =
         crate::policy::load_closed_loop_policy(args.policy.as_deref(), args.mode, &profile.grasp)?;
     if let Some(dir) = &args.out {
@@ -121,7 +121,7 @@ pub fn run(args: &Args) -> Result<()> {
     }
     bar.finish_and_clear();
     let report = Report {
-        embodiment: profile.name,
+        embodiment: &profile.robot.name,
         goal_index: args.goal,
         goal: goal.into(),
         policy: policy_name,
@@ -144,7 +144,7 @@ pub fn run(args: &Args) -> Result<()> {
     let opt = |v: Option<f64>, unit: &str| v.map_or("-".to_string(), |x| format!("{x:.3}{unit}"));
     let mut text = format!(
         "{} goal {} ({:?}), {} trials, policy {}\n",
-        profile.name, args.goal, report.goal, a.trials, report.policy
+        profile.robot.name, args.goal, report.goal, a.trials, report.policy
     );
     text += "trial  success  frechet   rmse      inefficiency  force    duration\n";
     for t in &trials {
@@ -232,8 +232,8 @@ pub(crate) fn draw_trajectories(
     let root = SVGBackend::new(path, (1000, 480)).into_drawing_area();
     root.fill(&WHITE)?;
     let panels = root.split_evenly((1, 2));
-    let ws = profile.workspace;
-    let tolerance = tactile::eval::SUCCESS_FRACTION * ws.longest_side();
+    let ws = profile.robot.workspace;
+    let tolerance = tactile_sim::eval::SUCCESS_FRACTION * ws.longest_side();
     for (panel, (a, b, label)) in panels.iter().zip([
         (0usize, 1usize, "top view: x, y (m)"),
         (0, 2, "side view: x, z (m)"),
@@ -245,7 +245,7 @@ pub(crate) fn draw_trajectories(
             .y_label_area_size(if fonts { 50 } else { 0 })
             .caption(
                 if fonts {
-                    format!("{} — {label}", profile.name)
+                    format!("{} — {label}", profile.robot.name)
                 } else {
                     String::new()
                 },

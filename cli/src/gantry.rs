@@ -6,6 +6,7 @@ use anyhow::{Context, Result, bail};
 use serde::Serialize;
 use tactile::embodiment::Embodiment;
 use tactile::embodiment::gcode::{GcodeConfig, GcodeGantry};
+use tactile_sim::Profile;
 
 use crate::output::{print_json, print_text};
 use crate::run::vector;
@@ -55,7 +56,9 @@ pub fn run(args: &Args) -> Result<()> {
     if !(args.timeout.is_finite() && args.timeout > 0.0) {
         bail!("--timeout {}: must be positive", args.timeout);
     }
-    let mut config = GcodeConfig::gantry3d(&args.port);
+    // Until robots are described in files: the gantry3d profile's robot.
+    let gantry3d = Profile::by_name("gantry3d")?.robot;
+    let mut config = GcodeConfig::marlin(&args.port, &gantry3d);
     config.baud = args.baud;
     let mut gantry =
         GcodeGantry::connect(config).with_context(|| format!("connecting to {}", args.port))?;

@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use tactile::eval::Trajectory;
+use tactile_sim::eval::Trajectory;
 
 use crate::output::print_json;
 

@@ -16,6 +16,8 @@ use tactile::policy::{
     mlp_model, read_metadata_props, sfe_mlp_model,
 };
 
+use tactile_sim::DEMONSTRATION_DAMPING;
+
 use crate::output::print_json;
 
 /// The policy a closed-loop command runs: `choice` is a model file, or
@@ -27,7 +29,7 @@ use crate::output::print_json;
 pub(crate) fn load_closed_loop_policy(
     choice: Option<&Path>,
     mode: Mode,
-    grasp: &tactile::sensor::synthetic::Grasp,
+    grasp: &tactile_sim::synthetic::Grasp,
 ) -> Result<(OnnxPolicy, PipelineConfig, String)> {
     let base = PipelineConfig {
         mode,
@@ -35,7 +37,7 @@ pub(crate) fn load_closed_loop_policy(
     };
     let path = match choice {
         Some(p) if p.as_os_str() == "reference" => {
-            let model = tactile::sim::reference_policy_model(&base, grasp, 30.0)?;
+            let model = tactile_sim::reference_policy_model(&base, grasp, DEMONSTRATION_DAMPING)?;
             let policy =
                 OnnxPolicy::from_bytes("reference", &model, &base, &OnnxOptions::default())?;
             return Ok((policy, base, "reference".into()));
@@ -373,11 +375,11 @@ fn example(args: &ExampleArgs) -> Result<()> {
         }
         Kind::SfeMlp => sfe_mlp_model(shape, &metadata, &SfeMlpWeights::random(shape, args.seed)),
         Kind::Reference => {
-            let grasp = tactile::sensor::synthetic::Grasp {
+            let grasp = tactile_sim::synthetic::Grasp {
                 grip_force_n: 20.0,
                 ..Default::default()
             };
-            tactile::sim::reference_policy_model(&config, &grasp, 30.0)?
+            tactile_sim::reference_policy_model(&config, &grasp, DEMONSTRATION_DAMPING)?
         }
     };
     std::fs::write(&args.out, &bytes)

@@ -8,14 +8,14 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use nalgebra::Vector3;
 use serde::Serialize;
-use tactile::embodiment::profiles::Profile;
 use tactile::frame::SensorId;
 use tactile::perception::PipelineConfig;
 use tactile::policy::{OnnxOptions, OnnxPolicy};
 use tactile::record::{Pacing, Recorder, RecorderOptions, Recording};
 use tactile::sensor::camera::{CameraConfig, CameraSensor, CameraSource};
 use tactile::sensor::{SensorPair, SyncConfig};
-use tactile::sim::{GoalSeeking, Operator, WorldConfig, record_demonstration};
+use tactile_sim::profile::Profile;
+use tactile_sim::{GoalSeeking, Operator, WorldConfig, record_demonstration};
 
 use crate::output::{print_json, print_text};
 
@@ -109,7 +109,7 @@ pub fn record(args: &RecordArgs) -> Result<()> {
             let profile = Profile::by_name("lbr_med_viscous")?;
             let goal = match &args.goal {
                 Some(g) => crate::run::vector(g, "--goal")?,
-                None => profile.workspace.centre() + Vector3::new(0.08, -0.05, 0.03),
+                None => profile.robot.workspace.centre() + Vector3::new(0.08, -0.05, 0.03),
             };
             let mut config = WorldConfig::new(
                 profile,
@@ -181,7 +181,7 @@ pub fn replay(args: &ReplayArgs) -> Result<()> {
         &pipeline,
         &OnnxOptions::default(),
     )?;
-    let report = tactile::eval::open_loop(recording, pipeline, policy, pacing)
+    let report = tactile_sim::eval::open_loop(recording, pipeline, policy, pacing)
         .context("open-loop replay")?;
     if args.json {
         return print_json(&report);

@@ -7,10 +7,10 @@ use anyhow::{Context, Result, bail};
 use nalgebra::Vector3;
 use serde::Serialize;
 use tactile::embodiment::gcode::{GcodeConfig, GcodeGantry};
-use tactile::embodiment::profiles::Profile;
 use tactile::embodiment::udp::{UdpConfig, UdpEmbodiment};
 use tactile::perception::Mode;
-use tactile::sim::{
+use tactile_sim::profile::Profile;
+use tactile_sim::{
     Fault, GoalSeeking, Operator, RunReport, WorldConfig, run_closed_loop, run_closed_loop_on,
 };
 
@@ -103,7 +103,7 @@ struct Output<'a> {
     representation: &'static str,
     mode: &'static str,
     #[serde(skip_serializing_if = "Option::is_none")]
-    samples: Option<&'a [tactile::sim::Sample]>,
+    samples: Option<&'a [tactile_sim::Sample]>,
     #[serde(skip_serializing_if = "Option::is_none")]
     link: Option<Link>,
 }
@@ -138,7 +138,7 @@ pub(crate) fn gcode_config(spec: &str) -> Result<Option<GcodeConfig>> {
     let port = parts.next().filter(|p| !p.is_empty()).with_context(|| {
         format!("--embodiment {spec:?}: expected gcode:PORT[,baud=B][,window=W][,cadence_ms=C]")
     })?;
-    let mut config = GcodeConfig::gantry3d(port);
+    let mut config = GcodeConfig::marlin(port, &Profile::by_name("gantry3d")?.robot);
     for opt in parts {
         let (key, value) = opt
             .split_once('=')
@@ -202,11 +202,11 @@ pub fn run(args: &Args) -> Result<()> {
         },
         (None, Some(g)) => {
             let goal = vector(g, "--goal")?;
-            if !profile.workspace.contains(&goal, 0.0) {
+            if !profile.robot.workspace.contains(&goal, 0.0) {
                 bail!(
                     "--goal {g}: outside the {} workspace {:?}",
-                    profile.name,
-                    profile.workspace
+                    profile.robot.name,
+                    profile.robot.workspace
                 );
             }
             Operator::Goal(GoalSeeking::towards(goal))
@@ -239,7 +239,7 @@ pub fn run(args: &Args) -> Result<()> {
             )
         }
         Robot::Udp(peer, profile) => {
-            let mut udp = UdpEmbodiment::connect(UdpConfig::from_profile(peer, &profile))
+            let mut udp = UdpEmbodiment::connect(UdpConfig::for_robot(peer, &profile.robot))
                 .with_context(|| format!("cannot connect to the bridge receiver at {peer}"))?;
             let report = run_closed_loop_on(config, policy, args.seconds, &mut udp)
                 .context("closed-loop run over the bridge")?;

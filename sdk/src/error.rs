@@ -199,14 +199,16 @@ impl Error {
         }
     }
 
-    pub(crate) fn invalid(what: &'static str, reason: impl Into<String>) -> Self {
+    /// An [`Error::InvalidArgument`]: `what` was given a value it cannot take.
+    pub fn invalid(what: &'static str, reason: impl Into<String>) -> Self {
         Error::InvalidArgument {
             what,
             reason: reason.into(),
         }
     }
 
-    pub(crate) fn shape(
+    /// An [`Error::Shape`]: `what` has the shape `got`, not `expected`.
+    pub fn shape(
         what: &'static str,
         expected: impl std::fmt::Display,
         got: impl std::fmt::Display,

@@ -120,7 +120,9 @@ impl RgbImage {
         self.data.extend_from_slice(&other.data);
     }
 
-    pub(crate) fn check_size(&self, what: &'static str, rows: usize, cols: usize) -> Result<()> {
+    /// Checks the image is `rows` × `cols`; `what` names it in the error
+    /// ([`crate::ErrorKind::Shape`]).
+    pub fn check_size(&self, what: &'static str, rows: usize, cols: usize) -> Result<()> {
         if self.rows != rows || self.cols != cols {
             return Err(Error::shape(
                 what,

@@ -10,10 +10,10 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 use tactile::embodiment::WorkspaceBox;
-use tactile::embodiment::profiles::Profile;
 use tactile::perception::PipelineConfig;
 use tactile::record::{Recorder, RecorderOptions};
-use tactile::sim::{GraspedObject, Operator, Tour, WorldConfig, record_demonstration};
+use tactile_sim::profile::Profile;
+use tactile_sim::{GraspedObject, Operator, Tour, WorldConfig, record_demonstration};
 
 use crate::error::Result;
 
@@ -73,7 +73,7 @@ pub fn episode_seed(config: &DemoConfig, index: usize) -> u64 {
 pub fn episode_world(config: &DemoConfig, index: usize) -> Result<WorldConfig> {
     let profile = Profile::by_name("lbr_med_viscous")?;
     let seed = episode_seed(config, index);
-    let ws = profile.workspace;
+    let ws = profile.robot.workspace;
     let margin = 0.05;
     let region = WorkspaceBox {
         min: ws.min.map(|v| v + margin),

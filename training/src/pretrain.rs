@@ -9,8 +9,8 @@
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tactile::frame::{RgbImage, SensorId};
-use tactile::sensor::synthetic::{ContactLoad, Lighting, SyntheticConfig, SyntheticGelSlim};
-use tactile::sim::GraspedObject;
+use tactile_sim::GraspedObject;
+use tactile_sim::synthetic::{ContactLoad, Lighting, SyntheticConfig, SyntheticGelSlim};
 
 use crate::dataset::{BuildOptions, Dataset, parallel_map};
 use crate::error::Result;

@@ -11,7 +11,7 @@ use tactile::frame::{Frame, SensorId};
 use tactile::perception::{Mode, Pipeline, PipelineConfig, Representation};
 use tactile::policy::{OnnxOptions, OnnxPolicy, Policy, pipeline_for_model, read_metadata_props};
 use tactile::sensor::TactileSensor;
-use tactile::sensor::synthetic::{
+use tactile_sim::synthetic::{
     Grasp, Mounting, SyntheticConfig, SyntheticGelSlim, Wrench, apply_wrench,
 };
 
@@ -94,7 +94,7 @@ fn the_default_policy_follows_a_push_on_a_robot_it_never_saw() {
     };
     let mut policy =
         OnnxPolicy::from_bytes("hhd-sfe-pt", &bytes, &config, &OnnxOptions::default()).unwrap();
-    let panda = tactile::embodiment::profiles::Profile::by_name("panda").unwrap();
+    let panda = tactile_sim::profile::Profile::by_name("panda").unwrap();
     let sensor = |side: SensorId, seed: u64| {
         let mut c = SyntheticConfig::new(side, seed);
         c.mounting = Mounting::for_side(side);

@@ -19,7 +19,7 @@ mod telemetry;
 
 pub use latest::{LatestValue, Published};
 pub use shaping::{Hold, ShapingConfig, VelocityShaper};
-pub use telemetry::{LatencyRecord, Telemetry, TelemetryReport};
+pub use telemetry::{LatencyRecord, Stats, Telemetry, TelemetryReport};
 
 use std::time::Instant;
 

@@ -2,7 +2,42 @@
 
 use serde::Serialize;
 
-use crate::bench::Stats;
+/// Median and tail of a set of latencies.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Stats {
+    /// Median, microseconds.
+    pub p50_us: f64,
+    /// 99th percentile (nearest rank), microseconds.
+    pub p99_us: f64,
+    /// Samples.
+    pub n: usize,
+}
+
+impl Stats {
+    /// Statistics of `samples_us` (sorted in place). All zero when empty.
+    pub fn from_samples(samples_us: &mut [f64]) -> Stats {
+        if samples_us.is_empty() {
+            return Stats {
+                p50_us: 0.0,
+                p99_us: 0.0,
+                n: 0,
+            };
+        }
+        samples_us.sort_by(f64::total_cmp);
+        let n = samples_us.len();
+        let p50 = if n % 2 == 1 {
+            samples_us[n / 2]
+        } else {
+            (samples_us[n / 2 - 1] + samples_us[n / 2]) / 2.0
+        };
+        let p99 = samples_us[((0.99 * (n - 1) as f64).round() as usize).min(n - 1)];
+        Stats {
+            p50_us: p50,
+            p99_us: p99,
+            n,
+        }
+    }
+}
 
 /// Samples of one stage in a ring of fixed capacity (the newest kept).
 #[derive(Debug, Clone)]
@@ -85,4 +120,21 @@ pub struct TelemetryReport {
     pub policy: Stats,
     /// Command step.
     pub command: Stats,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percentiles_match_hand_computed_values() {
+        let mut v: Vec<f64> = (1..=100).map(f64::from).collect();
+        let s = Stats::from_samples(&mut v);
+        assert_eq!(s.p50_us, 50.5);
+        assert_eq!(s.p99_us, 99.0);
+        assert_eq!(s.n, 100);
+        let s = Stats::from_samples(&mut [3.0, 1.0, 2.0]);
+        assert_eq!((s.p50_us, s.p99_us), (2.0, 3.0));
+        assert_eq!(Stats::from_samples(&mut []).n, 0);
+    }
 }

@@ -90,7 +90,8 @@ use std::time::{Duration, Instant};
 use nalgebra::{Rotation3, Vector3};
 
 use super::{
-    Capabilities, Command, CommandKind, Embodiment, EmbodimentState, Limits, WorkspaceBox,
+    Capabilities, Command, CommandKind, Embodiment, EmbodimentState, Limits, RobotDescription,
+    WorkspaceBox,
 };
 use crate::clock::monotonic_ns;
 use crate::error::{EmbodimentFault, Error, Result};
@@ -205,12 +206,10 @@ pub struct GcodeConfig {
 }
 
 impl GcodeConfig {
-    /// The gantry3d profile's numbers (its box, limits and tool
-    /// orientation) for a Marlin printer on `port` at 115200 baud: base
-    /// axes = printer axes, origins together, 50 ms cadence, window 3.
-    pub fn gantry3d(port: impl Into<String>) -> Self {
-        let profile = super::profiles::Profile::by_name("gantry3d")
-            .unwrap_or_else(|_| unreachable!("gantry3d is a built-in profile"));
+    /// A Marlin printer on `port` at 115200 baud that is `robot` (its box,
+    /// limits and tool orientation): base axes = printer axes, origins
+    /// together, 50 ms cadence, window 3.
+    pub fn marlin(port: impl Into<String>, robot: &RobotDescription) -> Self {
         GcodeConfig {
             port: port.into(),
             baud: 115_200,
@@ -231,9 +230,9 @@ impl GcodeConfig {
             ],
             origin_m: [0.0; 3],
             units: Units::Millimetres,
-            workspace: profile.workspace,
-            limits: profile.limits,
-            tool_to_base: profile.tool_to_base,
+            workspace: robot.workspace,
+            limits: robot.limits,
+            tool_to_base: robot.tool_to_base,
             cadence: Duration::from_millis(50),
             window: 3,
             poll_every: 2,
@@ -1829,16 +1828,32 @@ mod tests {
         assert_eq!(out, ["ok", "<noise>", "<long>", "ok X:1 Y:2 Z:3"]);
     }
 
+    /// A 220 mm bed printer, as the tests drive it.
+    fn printer() -> RobotDescription {
+        RobotDescription {
+            name: "printer".into(),
+            kind: crate::embodiment::CommandKind::DeltaPose,
+            rate_hz: 20.0,
+            limits: crate::embodiment::Limits {
+                max_speed: 0.2,
+                max_accel: 1.5,
+                max_jerk: 300.0,
+            },
+            workspace: WorkspaceBox::centred([0.11, 0.11, 0.10], [0.20, 0.20, 0.15]),
+            tool_to_base: nalgebra::Rotation3::identity(),
+        }
+    }
+
     #[test]
     fn configs_are_checked() {
-        let mut c = GcodeConfig::gantry3d("/dev/null");
+        let mut c = GcodeConfig::marlin("/dev/null", &printer());
         c.validate().unwrap();
         c.axes[1].axis = Axis::X;
         assert!(c.validate().is_err());
-        let mut c = GcodeConfig::gantry3d("/dev/null");
+        let mut c = GcodeConfig::marlin("/dev/null", &printer());
         c.window = 0;
         assert!(c.validate().is_err());
-        let mut c = GcodeConfig::gantry3d("/dev/null");
+        let mut c = GcodeConfig::marlin("/dev/null", &printer());
         c.init_commands.push("G1 X1*3".into());
         assert!(c.validate().is_err());
     }

@@ -1,14 +1,16 @@
-//! Robots the controller commands: the [`Embodiment`] trait, a simulated
-//! embodiment with profiles of the paper's robots ([`sim`]), and robots
-//! behind the UDP firmware bridge ([`udp`]).
+//! Robots the controller commands: the [`Embodiment`] trait, the
+//! [`RobotDescription`] a driver is configured from, and the real adapters:
+//! a G-code gantry over a serial port (`gcode`, feature `gcode`) and robots
+//! behind the UDP firmware bridge (`udp`, feature `udp`). Simulated robots
+//! live in the `tactile-sim` crate.
 //!
 //! Everything here is in the robot's base frame, metres and seconds. The
 //! controller maps the policy's tool-frame velocity into the base frame
 //! with [`EmbodimentState::tool_to_base`] before it commands.
 
+#[cfg(feature = "gcode")]
 pub mod gcode;
-pub mod profiles;
-pub mod sim;
+#[cfg(feature = "udp")]
 pub mod udp;
 
 use nalgebra::{Rotation3, Vector3};
@@ -128,6 +130,49 @@ impl WorkspaceBox {
                 format!("{self:?} must be finite with min < max"),
             ))
         }
+    }
+}
+
+/// A robot as the controller and its driver see it: how it takes commands,
+/// how fast, within which limits and where. Nothing here is simulated; a
+/// real driver's configuration is built from it (and only from it).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RobotDescription {
+    /// A short name (`panda`, `gantry3d`, ...).
+    pub name: String,
+    /// Command kind.
+    pub kind: CommandKind,
+    /// Command rate, Hz.
+    pub rate_hz: f64,
+    /// The robot's Cartesian limits.
+    pub limits: Limits,
+    /// The region the tool may move in, base frame.
+    pub workspace: WorkspaceBox,
+    /// Tool orientation in the base frame (held: translational compliance only).
+    pub tool_to_base: Rotation3<f64>,
+}
+
+impl RobotDescription {
+    /// Command kind, rate and limits.
+    pub fn capabilities(&self) -> Capabilities {
+        Capabilities {
+            kind: self.kind,
+            rate_hz: self.rate_hz,
+            limits: self.limits,
+        }
+    }
+
+    /// Checks the numbers: positive finite limits and rate, a non-empty box.
+    pub fn validate(&self) -> Result<()> {
+        self.limits.validate("robot limits")?;
+        self.workspace.validate()?;
+        if !(self.rate_hz.is_finite() && self.rate_hz > 0.0) {
+            return Err(Error::invalid(
+                "robot rate",
+                format!("{} Hz must be finite and positive", self.rate_hz),
+            ));
+        }
+        Ok(())
     }
 }
 

@@ -4,8 +4,8 @@
 //!
 //! The robot's own description (workspace, command kind and rate, limits,
 //! tool orientation) is configuration: the wire carries set-points and
-//! status only. [`UdpConfig::from_profile`] takes it from a simulator
-//! profile, for bring-up against the reference receiver.
+//! status only: [`UdpConfig::for_robot`] takes it from a
+//! [`RobotDescription`].
 //!
 //! - [`UdpEmbodiment::connect`] blocks (up to [`UdpConfig::connect_timeout`])
 //!   until the receiver answers, and checks that the tool is inside the
@@ -36,8 +36,9 @@ use tactile_firmware_bridge::host::{
 };
 use tactile_firmware_bridge::wire::{Header, ReceiverState, SetPoint, SetPointKind, StopReason};
 
-use super::profiles::Profile;
-use super::{Capabilities, Command, CommandKind, Embodiment, EmbodimentState, WorkspaceBox};
+use super::{
+    Capabilities, Command, CommandKind, Embodiment, EmbodimentState, RobotDescription, WorkspaceBox,
+};
 use crate::error::{Error, Result};
 
 /// How to reach and describe a robot behind the bridge.
@@ -58,19 +59,15 @@ pub struct UdpConfig {
 }
 
 impl UdpConfig {
-    /// A robot at `peer` described by `profile` (its workspace, kind,
-    /// rate, limits and tool orientation).
-    pub fn from_profile(peer: SocketAddr, profile: &Profile) -> Self {
+    /// `robot` at `peer` (its workspace, kind, rate, limits and tool
+    /// orientation).
+    pub fn for_robot(peer: SocketAddr, robot: &RobotDescription) -> Self {
         UdpConfig {
-            name: profile.name.to_string(),
+            name: robot.name.clone(),
             host: HostConfig::new(peer),
-            workspace: profile.workspace,
-            capabilities: Capabilities {
-                kind: profile.kind,
-                rate_hz: profile.rate_hz,
-                limits: profile.limits,
-            },
-            tool_to_base: profile.tool_to_base,
+            workspace: robot.workspace,
+            capabilities: robot.capabilities(),
+            tool_to_base: robot.tool_to_base,
             connect_timeout: Duration::from_secs(2),
         }
     }

@@ -1,13 +1,11 @@
 //! Tactile sensors: the [`TactileSensor`] trait, a synchronised left/right
-//! [`SensorPair`] with explicit tare, and the implementations: a camera
-//! through OpenCV ([`camera`], feature `opencv`) and a synthetic GelSlim
-//! driven by a contact model ([`synthetic`]), the ground truth of the tests
-//! and simulations.
+//! [`SensorPair`] with explicit tare, and a camera through OpenCV
+//! (`camera`, feature `opencv`). The synthetic GelSlim, the ground truth
+//! of the tests and simulations, is in the `tactile-sim` crate.
 
 #[cfg(feature = "opencv")]
 pub mod camera;
 mod pair;
-pub mod synthetic;
 
 pub use pair::{FramePair, SensorPair, SyncConfig};
 

@@ -4,7 +4,9 @@
 use std::path::PathBuf;
 
 use serde_json::Value;
+#[cfg(feature = "record")]
 use tactile::frame::RgbImage;
+#[cfg(feature = "record")]
 use tactile::image_io::read_png;
 
 /// The repository's copy of the lab's reference data.
@@ -33,6 +35,7 @@ pub fn flatten(v: &Value) -> Vec<f64> {
 }
 
 /// One reference pair: `[(base, current); 2]`, left then right.
+#[cfg(feature = "record")]
 pub fn reference_pair(name: &str) -> [(RgbImage, RgbImage); 2] {
     let dir = reference_dir().join("pipeline");
     let load = |side: &str, which: &str| {

@@ -11,6 +11,7 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use tactile::embodiment::gcode::GcodeConfig;
+use tactile::embodiment::{CommandKind, Limits, RobotDescription, WorkspaceBox};
 
 fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
@@ -165,10 +166,31 @@ impl VirtualPrinter {
     }
 }
 
-/// A config for a test: the gantry3d box and limits on `port`, quick
+/// The paper's gantry as a driver sees it: a 220 mm bed printer's box and
+/// travel limits, the gripper turned 90° about z (the numbers of
+/// `tactile_sim`'s `gantry3d` profile).
+pub fn gantry() -> RobotDescription {
+    use std::f64::consts::{FRAC_PI_2, PI};
+    let turn = |axis, angle| nalgebra::Rotation3::from_axis_angle(&axis, angle);
+    RobotDescription {
+        name: "gantry3d".into(),
+        kind: CommandKind::DeltaPose,
+        rate_hz: 20.0,
+        limits: Limits {
+            max_speed: 0.20,
+            max_accel: 1.5,
+            max_jerk: 300.0,
+        },
+        workspace: WorkspaceBox::centred([0.11, 0.11, 0.10], [0.20, 0.20, 0.15]),
+        tool_to_base: turn(nalgebra::Vector3::z_axis(), FRAC_PI_2)
+            * turn(nalgebra::Vector3::x_axis(), PI),
+    }
+}
+
+/// A config for a test: the gantry's box and limits on `port`, quick
 /// timeouts.
 pub fn test_config(port: &str) -> GcodeConfig {
-    let mut c = GcodeConfig::gantry3d(port);
+    let mut c = GcodeConfig::marlin(port, &gantry());
     c.connect_timeout = Duration::from_secs(5);
     c.ack_timeout = Duration::from_millis(800);
     c.stop_timeout = Duration::from_millis(400);

@@ -1,0 +1,158 @@
+//! Closed-loop HIL trials: the paper's goal-reaching task on a student
+//! embodiment, the simulated human guiding the object to one of three
+//! goals, metrics per trial and over trials.
+
+use nalgebra::Vector3;
+use serde::Serialize;
+
+use super::metrics::{Metrics, Trajectory};
+use crate::profile::Profile;
+use crate::{GoalSeeking, Operator, RunReport, WorldConfig, run_closed_loop_recorded};
+use tactile::embodiment::WorkspaceBox;
+use tactile::error::{Error, Result};
+use tactile::perception::PipelineConfig;
+use tactile::policy::Policy;
+use tactile::record::Recorder;
+
+/// The three goals of a workspace, as offsets from its centre in
+/// fractions of the half-sides: a point ahead-left, one behind-right and
+/// raised, one across and lowered; all well inside the box.
+pub fn goals(workspace: &WorkspaceBox) -> [Vector3<f64>; 3] {
+    const FRACTIONS: [[f64; 3]; 3] = [[0.6, 0.5, 0.0], [-0.5, 0.6, 0.3], [0.4, -0.6, -0.3]];
+    let centre = workspace.centre();
+    FRACTIONS.map(|f| {
+        Vector3::from_fn(|i, _| centre[i] + f[i] * (workspace.max[i] - workspace.min[i]) / 2.0)
+    })
+}
+
+/// One trial.
+#[derive(Debug, Clone, Serialize)]
+pub struct TrialReport {
+    /// Trial number.
+    pub trial: usize,
+    /// Its seed (sensors and operator).
+    pub seed: u64,
+    /// The six metrics.
+    #[serde(flatten)]
+    pub metrics: Metrics,
+    /// Where the trial ended, m.
+    pub final_position: [f64; 3],
+    /// The trajectory the metrics came from.
+    #[serde(skip)]
+    pub trajectory: Trajectory,
+    /// The closed loop's own report.
+    #[serde(skip)]
+    pub run: RunReport,
+}
+
+/// Metrics over trials: means (and the spread of Fréchet), the
+/// successful-only metrics over the successful trials.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Aggregate {
+    /// Trials.
+    pub trials: usize,
+    /// Fraction that succeeded.
+    pub success_rate: f64,
+    /// Mean Fréchet distance, m.
+    pub frechet_m: f64,
+    /// Standard deviation of the Fréchet distance, m.
+    pub frechet_std_m: f64,
+    /// Mean projected RMSE over successful trials, m.
+    pub rmse_m: Option<f64>,
+    /// Mean path inefficiency over successful trials.
+    pub path_inefficiency: Option<f64>,
+    /// Mean resistive force, N.
+    pub resistive_force_n: f64,
+    /// Mean duration over successful trials, s.
+    pub duration_s: Option<f64>,
+}
+
+impl Aggregate {
+    /// Aggregates `trials`.
+    pub fn of(trials: &[TrialReport]) -> Aggregate {
+        let n = trials.len().max(1) as f64;
+        let mean =
+            |f: &dyn Fn(&Metrics) -> f64| trials.iter().map(|t| f(&t.metrics)).sum::<f64>() / n;
+        let mean_some = |f: &dyn Fn(&Metrics) -> Option<f64>| {
+            let v: Vec<f64> = trials.iter().filter_map(|t| f(&t.metrics)).collect();
+            (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+        };
+        let frechet = mean(&|m| m.frechet_m);
+        Aggregate {
+            trials: trials.len(),
+            success_rate: mean(&|m| f64::from(u8::from(m.success))),
+            frechet_m: frechet,
+            frechet_std_m: (mean(&|m| (m.frechet_m - frechet).powi(2))).sqrt(),
+            rmse_m: mean_some(&|m| m.rmse_m),
+            path_inefficiency: mean_some(&|m| m.path_inefficiency),
+            resistive_force_n: mean(&|m| m.resistive_force_n),
+            duration_s: mean_some(&|m| m.duration_s),
+        }
+    }
+}
+
+/// What one trial is.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrialSpec {
+    /// Where the operator guides the object, base frame, m.
+    pub goal: Vector3<f64>,
+    /// The perception the policy expects.
+    pub pipeline: PipelineConfig,
+    /// Trial number (for the report).
+    pub trial: usize,
+    /// Seed of sensors and operator.
+    pub seed: u64,
+    /// Simulated seconds.
+    pub seconds: f64,
+}
+
+/// Runs one goal-reaching trial on `profile`, recording it to `recorder`
+/// if given.
+pub fn run_trial<P: Policy>(
+    profile: &Profile,
+    spec: &TrialSpec,
+    policy: P,
+    recorder: Option<&mut Recorder>,
+) -> Result<TrialReport> {
+    let TrialSpec {
+        goal,
+        pipeline,
+        trial,
+        seed,
+        seconds,
+    } = *spec;
+    if !profile.robot.workspace.contains(&goal, 0.0) {
+        return Err(Error::invalid(
+            "goal",
+            format!(
+                "{:?} is outside the {} workspace",
+                goal.as_slice(),
+                profile.robot.name
+            ),
+        ));
+    }
+    let mut config = WorldConfig::new(
+        profile.clone(),
+        Operator::Goal(GoalSeeking::towards(goal)),
+        pipeline,
+    );
+    config.seed = seed;
+    let run = run_closed_loop_recorded(config, policy, seconds, recorder)?;
+    let trajectory = Trajectory {
+        t: run.samples.iter().map(|s| s.t_s).collect(),
+        path: run.samples.iter().map(|s| s.position).collect(),
+        start: run.start_position,
+        goal: goal.into(),
+        workspace: profile.robot.workspace,
+        force: run.samples.iter().map(|s| s.human_force).collect(),
+    };
+    let metrics = trajectory.metrics()?;
+    Ok(TrialReport {
+        trial,
+        seed,
+        metrics,
+        final_position: run.final_position,
+        trajectory,
+        run,
+    })
+}

@@ -1,0 +1,45 @@
+//! The libtactile simulator and hardware-in-the-loop rig, built on the
+//! `tactile` core crate (which knows nothing of it).
+//!
+//! - [`synthetic`]: a synthetic GelSlim rendering a textured gel deformed by
+//!   a contact model, with ground truth.
+//! - [`profile`]: the paper's robots as the simulator models them: a core
+//!   [`tactile::embodiment::RobotDescription`] plus latency, lag, the
+//!   fingers' mounting, gels, lighting and grasp.
+//! - [`embodiment`]: a simulated robot that follows a profile.
+//! - The closed-loop world ([`World`], [`run_closed_loop`]): a robot, a
+//!   grasped object with mass, a human operator and the two synthetic
+//!   GelSlims, driven through the real perception, policy and controller;
+//!   [`run_closed_loop_on`] runs it with a real robot.
+//! - [`eval`]: the paper's six metrics of a goal-reaching trial, trials, and
+//!   open-loop replay of a recording through a policy.
+//! - [`mod@bench`]: stage latencies, as `tactile bench` reports them.
+//!
+//! The force that reaches the fingers is the operator's push less what
+//! the object's inertia takes (the object moves with the gripper). It is
+//! split between the fingers by the grasp and rendered through each
+//! sensor's mounting, so the policy sees what a real GelSlim would.
+
+pub mod bench;
+mod demo;
+pub mod embodiment;
+pub mod eval;
+mod object;
+mod on_robot;
+mod operator;
+pub mod profile;
+mod reference_policy;
+pub mod synthetic;
+mod world;
+
+pub use demo::{DemoReport, record_demonstration};
+pub use embodiment::SimEmbodiment;
+pub use object::GraspedObject;
+pub use on_robot::run_closed_loop_on;
+pub use operator::{GoalSeeking, Operator, Tour};
+pub use profile::{DEMONSTRATION_DAMPING, Profile, Viscous};
+pub use reference_policy::reference_policy_model;
+pub use world::{
+    Fault, FaultKind, FaultReport, RunReport, Sample, World, WorldConfig, run_closed_loop,
+    run_closed_loop_recorded,
+};

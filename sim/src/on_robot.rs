@@ -1,0 +1,258 @@
+//! The closed loop around a real robot, in real time: the operator, the
+//! object and the synthetic sensors are simulated ([`World`]), the robot
+//! behind an [`Embodiment`] moves.
+
+use nalgebra::Vector3;
+
+use super::world::{Fault, FaultKind, RunLog, RunReport, World, WorldConfig};
+use tactile::controller::TactileCompliance;
+use tactile::embodiment::Embodiment;
+use tactile::error::{Error, Result};
+use tactile::frame::{Frame, SensorId};
+use tactile::policy::Policy;
+use tactile::sensor::FramePair;
+
+/// As [`run_closed_loop`](super::run_closed_loop), with a real robot in real time: the operator, the
+/// object and the synthetic sensors are simulated, `robot` moves. The
+/// world's robot is a kinematic twin of `robot` (the profile in `config`
+/// gives the grasp and the sensors' mounting): every physics step it takes
+/// the position and velocity `robot` last reported, so the operator pushes
+/// against where the real tool is and the fingers feel the object's inertia
+/// from its reported motion.
+///
+/// Two threads, as in [`tactile::controller::runner::run_realtime`]: the
+/// world's thread paces physics to the wall clock, renders the sensors when
+/// a frame is due and runs perception and the policy; this thread commands
+/// `robot` at its rate on absolute deadlines with the newest answer. A
+/// slow renderer therefore never holds up the command stream (a robot's
+/// watchdog would stop it); it loses frames instead, as a camera does for a
+/// busy reader (counted in [`RunReport::frames_skipped`]).
+///
+/// The run starts where `robot` is (it must be inside its workspace) and
+/// ends with `robot` stopped, also on error.
+///
+/// Errors: the controller cannot be built; `robot` faults or refuses a
+/// command ([`tactile::ErrorKind::Embodiment`] and others), after it was
+/// stopped.
+pub fn run_closed_loop_on<P: Policy>(
+    mut config: WorldConfig,
+    policy: P,
+    seconds: f64,
+    robot: &mut dyn Embodiment,
+) -> Result<RunReport> {
+    if !(seconds.is_finite() && seconds > 0.0) {
+        return Err(Error::invalid(
+            "seconds",
+            format!("{seconds} must be positive"),
+        ));
+    }
+    let first = robot.state()?;
+    config.start = Some(first.position);
+    config.profile.robot.workspace = robot.workspace();
+    config.profile.robot.rate_hz = robot.capabilities().rate_hz;
+    config.profile.robot.tool_to_base = first.tool_to_base;
+    let faults = config.faults.clone();
+    let shaping = config.shaping;
+    let pipeline = config.pipeline;
+    let mut world = World::new(config)?;
+    let mut controller = TactileCompliance::new(pipeline, policy, shaping, robot)?;
+    let mut report = run_on(&mut world, &mut controller, seconds, robot, &faults)?;
+    // Where the robot came to rest, after the stop (not where it was at
+    // the last command tick).
+    report.final_position = robot.state()?.position.into();
+    Ok(report)
+}
+
+/// What the two threads of [`run_on`] share: the robot's newest report for
+/// the world, and what the operator does for the log.
+struct Twin {
+    state: tactile::embodiment::EmbodimentState,
+    human_force: Vector3<f64>,
+    released: bool,
+}
+
+/// What the world's thread did.
+struct WorldOutcome {
+    frames: u64,
+    skipped: u64,
+    result: Result<()>,
+}
+
+/// Sets its flag when dropped (also while a panic unwinds).
+struct SetOnDrop<'a>(&'a std::sync::atomic::AtomicBool);
+
+impl Drop for SetOnDrop<'_> {
+    fn drop(&mut self) {
+        self.0.store(true, std::sync::atomic::Ordering::Relaxed);
+    }
+}
+
+/// Locks a mutex whose holder cannot leave it half-written (plain `Copy`
+/// data), poisoned or not.
+fn lock<T>(m: &std::sync::Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Tares, runs both threads, and stops `robot` on every path.
+fn run_on<P: Policy>(
+    world: &mut World,
+    controller: &mut TactileCompliance<P>,
+    seconds: f64,
+    robot: &mut dyn Embodiment,
+    faults: &[Fault],
+) -> Result<RunReport> {
+    use std::sync::atomic::{AtomicBool, Ordering};
+
+    let (rows, cols) = (
+        world.config().pipeline.image_rows,
+        world.config().pipeline.image_cols,
+    );
+    let mut pair = FramePair {
+        left: Frame::blank(SensorId::Left, rows, cols),
+        right: Frame::blank(SensorId::Right, rows, cols),
+    };
+    // Tare on the grasp before anyone pushes.
+    let tared = robot.state().and_then(|first| {
+        world.read_frames(&mut pair)?;
+        controller.tare(&pair)?;
+        Ok(first)
+    });
+    let first = match tared {
+        Ok(first) => first,
+        Err(e) => {
+            let _ = controller.command.stop(robot);
+            return Err(e);
+        }
+    };
+    // The tare pair is a real observation (nobody pushing yet): answer it,
+    // so the first ticks command rest rather than hold stale until the
+    // world's thread has rendered and perceived its first frame. (Before
+    // the clock starts: the first inference is the slow, cold one.)
+    let latest = tactile::controller::LatestValue::new();
+    latest.publish(controller.perception.run(&pair));
+    let rate_hz = robot.capabilities().rate_hz;
+    let period = std::time::Duration::from_secs_f64(1.0 / rate_hz);
+    let t0_ns = world.time_ns();
+    // World time is the monotonic clock less this, from here on; the
+    // frames are stamped on it, and so are the command ticks.
+    let origin_ns = tactile::clock::monotonic_ns() - t0_ns;
+    let end_ns = t0_ns + (seconds * 1e9).round() as u64;
+    let stale_from_s = faults
+        .iter()
+        .filter(|f| f.kind == FaultKind::StaleSensor)
+        .map(|f| f.at_s)
+        .reduce(f64::min);
+    let mut log = RunLog::new(
+        first.position,
+        period.as_secs_f64(),
+        robot.workspace(),
+        faults,
+        (seconds * rate_hz) as usize + 2,
+    );
+    let twin = std::sync::Mutex::new(Twin {
+        state: first,
+        human_force: world.human_force(),
+        released: world.operator_released(),
+    });
+    let done = AtomicBool::new(false);
+    let world_ended = AtomicBool::new(false);
+    let TactileCompliance {
+        perception,
+        command,
+        ..
+    } = controller;
+    let (commanded, stopped, outcome, missed) = std::thread::scope(|scope| {
+        let world_thread = std::thread::Builder::new()
+            .name("tactile-world".into())
+            .spawn_scoped(scope, || {
+                // Tells the command loop the world is gone however this
+                // thread ends: done, an error, or a panic unwinding.
+                let _ended = SetOnDrop(&world_ended);
+                let mut frames = 0;
+                let mut skipped = 0;
+                let result = (|| -> Result<()> {
+                    let dt_ns = (world.config().physics_dt_s * 1e9).round() as u64;
+                    while !done.load(Ordering::Relaxed) {
+                        let now = tactile::clock::monotonic_ns() - origin_ns;
+                        let state = lock(&twin).state;
+                        while world.time_ns() + dt_ns <= now {
+                            world.step_following(&state)?;
+                        }
+                        {
+                            let mut t = lock(&twin);
+                            t.human_force = world.human_force();
+                            t.released = world.operator_released();
+                        }
+                        let t_s = (world.time_ns() - t0_ns) as f64 * 1e-9;
+                        let stale = stale_from_s.is_some_and(|at| t_s >= at);
+                        if world.time_ns() >= world.next_frame_ns() && !stale {
+                            skipped += world.skip_late_frames();
+                            world.read_frames(&mut pair)?;
+                            latest.publish(perception.run(&pair));
+                            frames += 1;
+                        } else {
+                            std::thread::sleep(std::time::Duration::from_nanos(dt_ns));
+                        }
+                    }
+                    Ok(())
+                })();
+                WorldOutcome {
+                    frames,
+                    skipped,
+                    result,
+                }
+            });
+        let mut runner = tactile::controller::runner::FixedRateRunner::new(period);
+        // The command loop; a panic in it (none is expected) still ends
+        // in the stop below.
+        let looped = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| -> Result<()> {
+            if world_thread.is_err() {
+                return Ok(());
+            }
+            while !world_ended.load(Ordering::Relaxed) {
+                let tick = runner.wait();
+                let now = tick.start_ns - origin_ns;
+                if now >= end_ns {
+                    break;
+                }
+                let report = command.step(latest.latest(), now, robot)?;
+                let state = robot.state()?;
+                let human_force = {
+                    let mut t = lock(&twin);
+                    t.state = state;
+                    t.human_force
+                };
+                let t_s = (now - t0_ns) as f64 * 1e-9;
+                log.command_tick(t_s, &report, &state.position, &human_force);
+            }
+            Ok(())
+        }));
+        // Stop first: the world's thread may be mid-frame for a while yet.
+        let stopped = command.stop(robot);
+        done.store(true, Ordering::Relaxed);
+        let commanded = looped.unwrap_or(Err(Error::Internal("the command loop panicked")));
+        let failed = |why| WorldOutcome {
+            frames: 0,
+            skipped: 0,
+            result: Err(Error::Internal(why)),
+        };
+        let outcome = match world_thread {
+            Ok(handle) => handle
+                .join()
+                .unwrap_or(failed("the simulated world's thread panicked")),
+            Err(_) => failed("cannot start the simulated world's thread"),
+        };
+        (commanded, stopped, outcome, runner.missed_deadlines())
+    });
+    // A robot that may still be moving is the first thing to report.
+    stopped?;
+    commanded?;
+    outcome.result?;
+    log.frames = outcome.frames;
+    log.frames_skipped = outcome.skipped;
+    log.missed = missed;
+    let released = lock(&twin).released;
+    let last = robot.state()?.position;
+    let name = robot.name().to_string();
+    Ok(log.report(name, seconds, controller, last, released))
+}

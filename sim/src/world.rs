@@ -1,0 +1,586 @@
+//! The simulated world and the closed-loop run.
+
+use nalgebra::Vector3;
+use serde::Serialize;
+
+use super::object::GraspedObject;
+use super::operator::{Operator, OperatorState};
+use crate::embodiment::SimEmbodiment;
+use crate::profile::Profile;
+use crate::synthetic::{Mounting, SyntheticConfig, SyntheticGelSlim, Wrench};
+use tactile::controller::{Hold, ShapingConfig, TactileCompliance};
+use tactile::embodiment::Embodiment;
+use tactile::error::{Error, Result};
+use tactile::frame::{Frame, SensorId};
+use tactile::perception::PipelineConfig;
+use tactile::policy::Policy;
+use tactile::sensor::FramePair;
+
+/// Time constant of the gel-object-hand coupling, s.
+const OBJECT_COUPLING_TAU_S: f64 = 0.03;
+
+/// A fault injected into a run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Fault {
+    /// What goes wrong.
+    pub kind: FaultKind,
+    /// When, s of simulated time.
+    pub at_s: f64,
+}
+
+/// Kinds of injected fault.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FaultKind {
+    /// The sensors stop delivering frames (cable pulled, camera hung).
+    StaleSensor,
+}
+
+impl std::str::FromStr for Fault {
+    type Err = Error;
+
+    /// `stale-sensor@T` (T in seconds).
+    fn from_str(s: &str) -> Result<Fault> {
+        let bad = || Error::invalid("fault", format!("{s:?} (expected stale-sensor@SECONDS)"));
+        let (kind, at) = s.split_once('@').ok_or_else(bad)?;
+        let kind = match kind {
+            "stale-sensor" => FaultKind::StaleSensor,
+            _ => return Err(bad()),
+        };
+        let at_s: f64 = at.parse().map_err(|_| bad())?;
+        if !(at_s.is_finite() && at_s >= 0.0) {
+            return Err(bad());
+        }
+        Ok(Fault { kind, at_s })
+    }
+}
+
+/// Everything a run needs besides the policy.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WorldConfig {
+    /// The robot.
+    pub profile: Profile,
+    /// Who pushes, and how.
+    pub operator: Operator,
+    /// The grasped object.
+    pub object: GraspedObject,
+    /// Seed of the sensors' textures and noise and the operator's wander.
+    pub seed: u64,
+    /// Camera rate, Hz.
+    pub camera_hz: f64,
+    /// Physics step, s.
+    pub physics_dt_s: f64,
+    /// Where the tool starts (default: workspace centre).
+    pub start: Option<Vector3<f64>>,
+    /// Injected faults.
+    pub faults: Vec<Fault>,
+    /// Pipeline settings (image size, mode, representation).
+    pub pipeline: PipelineConfig,
+    /// Velocity shaping.
+    pub shaping: ShapingConfig,
+}
+
+impl WorldConfig {
+    /// Defaults for `profile` pushed by `operator`: the default object
+    /// (0.3 kg, central), 30 Hz cameras, 1 ms physics.
+    pub fn new(profile: Profile, operator: Operator, pipeline: PipelineConfig) -> Self {
+        WorldConfig {
+            profile,
+            operator,
+            object: GraspedObject::default(),
+            seed: 1,
+            camera_hz: 30.0,
+            physics_dt_s: 0.001,
+            start: None,
+            faults: Vec::new(),
+            pipeline,
+            shaping: ShapingConfig::default(),
+        }
+    }
+}
+
+/// One tick of the command loop, for analysis.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Sample {
+    /// Simulated time, s.
+    pub t_s: f64,
+    /// Commanded velocity, base frame, m/s.
+    pub velocity: [f64; 3],
+    /// Commanded position, base frame, m.
+    pub commanded: [f64; 3],
+    /// Where the robot is, base frame, m.
+    pub position: [f64; 3],
+    /// Force of the human on the object, base frame, N.
+    pub human_force: [f64; 3],
+    /// Why the velocity was held at zero, if it was.
+    pub hold: Hold,
+}
+
+/// What became of an injected fault.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct FaultReport {
+    /// Its kind.
+    pub kind: FaultKind,
+    /// When it began, s.
+    pub at_s: f64,
+    /// Time from the fault to a zero commanded speed, ms (`None`: never).
+    pub stopped_within_ms: Option<f64>,
+}
+
+/// The outcome of a closed-loop run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RunReport {
+    /// The robot.
+    pub embodiment: String,
+    /// Simulated seconds.
+    pub seconds: f64,
+    /// Command ticks.
+    pub ticks: u64,
+    /// Frame pairs perceived.
+    pub frames: u64,
+    /// Frame pairs lost because perception was still busy with an earlier
+    /// one when their successor was captured (real-time runs only).
+    pub frames_skipped: u64,
+    /// Ticks whose computation overran their period (command) or frame
+    /// period (perception), wall clock.
+    pub missed_deadlines: u64,
+    /// Start position, base frame, m.
+    pub start_position: [f64; 3],
+    /// Final position, base frame, m.
+    pub final_position: [f64; 3],
+    /// Largest commanded speed, m/s.
+    pub max_speed: f64,
+    /// Largest commanded acceleration (finite differences), m/s².
+    pub max_accel: f64,
+    /// Largest commanded jerk (finite differences), m/s³.
+    pub max_jerk: f64,
+    /// Whether the commanded position ever left the workspace.
+    pub left_workspace: bool,
+    /// p50 of the command step, µs wall clock.
+    pub tick_p50_us: f64,
+    /// p99 of the command step, µs wall clock.
+    pub tick_p99_us: f64,
+    /// p50 of perception (both sensors), µs.
+    pub perception_p50_us: f64,
+    /// p50 of policy inference, µs.
+    pub policy_p50_us: f64,
+    /// Whether the operator let go (goal runs).
+    pub operator_released: bool,
+    /// Injected faults and how fast the robot stopped.
+    pub faults: Vec<FaultReport>,
+    /// Every command tick (left out of the JSON by the CLI unless asked).
+    #[serde(skip)]
+    pub samples: Vec<Sample>,
+}
+
+/// The world: robot, object, operator, and the two synthetic sensors.
+pub struct World {
+    config: WorldConfig,
+    robot: SimEmbodiment,
+    left: SyntheticGelSlim,
+    right: SyntheticGelSlim,
+    operator: OperatorState,
+    last_velocity: Vector3<f64>,
+    acceleration: Vector3<f64>,
+    human_force: Vector3<f64>,
+    time_ns: u64,
+    frames: u64,
+}
+
+impl World {
+    /// Builds the world.
+    pub fn new(config: WorldConfig) -> Result<Self> {
+        if !(config.physics_dt_s >= 1e-6 && config.physics_dt_s <= 0.01) {
+            return Err(Error::invalid(
+                "physics_dt_s",
+                format!("{} (need 1 us <= dt <= 0.01 s)", config.physics_dt_s),
+            ));
+        }
+        config.object.validate()?;
+        let robot = SimEmbodiment::new(config.profile.clone(), config.start)?;
+        let sensor = |id: SensorId, seed: u64, turn: f64| -> Result<SyntheticGelSlim> {
+            let mut c = SyntheticConfig::with_size(
+                id,
+                seed,
+                config.pipeline.image_rows,
+                config.pipeline.image_cols,
+            );
+            c.rate_hz = config.camera_hz;
+            c.mounting = Mounting::for_side(id).rotated_in_plane(turn);
+            c.patch = config.object.patch(&c.patch);
+            let gain = config.profile.sensor_gain;
+            c.gain.shear_px_per_n *= gain;
+            c.gain.torsion_rad_per_nm *= gain;
+            c.gain.dilation_px_per_n *= gain;
+            c.lighting = config.profile.lighting;
+            SyntheticGelSlim::new(c)
+        };
+        let left = sensor(
+            SensorId::Left,
+            config.seed.wrapping_mul(2),
+            config.profile.sensor_turn_rad[0],
+        )?;
+        let right = sensor(
+            SensorId::Right,
+            config.seed.wrapping_mul(2) + 1,
+            config.profile.sensor_turn_rad[1],
+        )?;
+        let operator = OperatorState::new(config.operator, config.physics_dt_s, config.seed);
+        Ok(World {
+            robot,
+            left,
+            right,
+            operator,
+            last_velocity: Vector3::zeros(),
+            acceleration: Vector3::zeros(),
+            human_force: Vector3::zeros(),
+            time_ns: 0,
+            frames: 0,
+            config,
+        })
+    }
+
+    /// What the world was built from.
+    pub fn config(&self) -> &WorldConfig {
+        &self.config
+    }
+
+    /// The robot.
+    pub fn robot(&mut self) -> &mut SimEmbodiment {
+        &mut self.robot
+    }
+
+    /// Simulated time, ns.
+    pub fn time_ns(&self) -> u64 {
+        self.time_ns
+    }
+
+    /// Capture time of the sensors' next frame, ns.
+    pub fn next_frame_ns(&self) -> u64 {
+        self.left.capture_time_ns(self.frames)
+    }
+
+    /// Skips the frames whose time slot is already over (world time is past
+    /// the next one's successor), so that the next read is the newest
+    /// frame, as from a camera; returns how many were skipped.
+    pub fn skip_late_frames(&mut self) -> u64 {
+        let period_ns = 1e9 / self.config.camera_hz;
+        let since = self.time_ns.saturating_sub(self.left.capture_time_ns(0));
+        let newest = (since as f64 / period_ns).floor() as u64;
+        if newest <= self.frames {
+            return 0;
+        }
+        let skipped = newest - self.frames;
+        self.frames = newest;
+        self.left.skip_to(newest);
+        self.right.skip_to(newest);
+        skipped
+    }
+
+    /// Renders both sensors' next frames under the current finger force
+    /// into `pair` (the frames' timestamps are the sensors' own clock).
+    pub fn read_frames(&mut self, pair: &mut FramePair) -> Result<()> {
+        use tactile::sensor::TactileSensor;
+        let wrench = Wrench {
+            force: self.finger_force_tool()?,
+            torque: Vector3::zeros(),
+        };
+        let [left, right] = self.config.profile.grasp.finger_loads(&wrench);
+        self.left.set_finger_load(&self.config.object.slip(left));
+        self.right.set_finger_load(&self.config.object.slip(right));
+        self.left.read_into(&mut pair.left)?;
+        self.right.read_into(&mut pair.right)?;
+        self.frames += 1;
+        Ok(())
+    }
+
+    /// The force that reaches the fingers now (the human's less what the
+    /// object's inertia takes), tool frame, N.
+    pub fn finger_force_tool(&mut self) -> Result<Vector3<f64>> {
+        let state = self.robot.state()?;
+        Ok(state.tool_to_base.inverse() * self.finger_force_base())
+    }
+
+    /// The same in the base frame: the human's force less what the object's
+    /// inertia takes.
+    fn finger_force_base(&self) -> Vector3<f64> {
+        self.human_force - self.acceleration * self.config.object.mass_kg
+    }
+
+    /// The human's force on the object now, base frame, N.
+    pub fn human_force(&self) -> Vector3<f64> {
+        self.human_force
+    }
+
+    /// Whether the operator has let go.
+    pub fn operator_released(&self) -> bool {
+        self.operator.released()
+    }
+
+    /// Advances the world by one physics step around a real robot whose
+    /// latest report is `state`: the simulated robot mirrors it
+    /// ([`SimEmbodiment::follow`]), the operator pushes against where it
+    /// is, and the object's inertia follows its reported velocity.
+    pub fn step_following(&mut self, state: &tactile::embodiment::EmbodimentState) -> Result<()> {
+        let dt = self.config.physics_dt_s;
+        self.robot.follow(state.position, state.velocity);
+        self.human_force =
+            self.operator
+                .force(dt, &state.position, &state.velocity, &state.tool_to_base);
+        let v = state.velocity;
+        let k = (dt / OBJECT_COUPLING_TAU_S).min(1.0);
+        self.acceleration += ((v - self.last_velocity) / dt - self.acceleration) * k;
+        self.last_velocity = v;
+        self.time_ns += (dt * 1e9).round() as u64;
+        Ok(())
+    }
+
+    /// Advances physics by one step.
+    pub fn step(&mut self) -> Result<()> {
+        let dt = self.config.physics_dt_s;
+        let state = self.robot.state()?;
+        self.human_force =
+            self.operator
+                .force(dt, &state.position, &state.velocity, &state.tool_to_base);
+        self.robot.step(dt, &self.finger_force_base());
+        let v = self.robot.state()?.velocity;
+        // The object sits between a compliant gel and a compliant hand: the
+        // inertial force it passes on is the robot's acceleration smoothed
+        // over ~30 ms, not the step-to-step spikes of a set-point tracker.
+        let k = (dt / OBJECT_COUPLING_TAU_S).min(1.0);
+        self.acceleration += ((v - self.last_velocity) / dt - self.acceleration) * k;
+        self.last_velocity = v;
+        self.time_ns += (dt * 1e9).round() as u64;
+        Ok(())
+    }
+}
+
+/// Runs `seconds` of closed loop: frames at the camera rate through
+/// perception and `policy`, commands at the robot's rate, physics at 1 ms.
+/// Deterministic by the config's seed (apart from wall-clock latencies).
+///
+/// Errors: the controller cannot be built (a policy that does not fit the
+/// pipeline), or the embodiment refuses a command.
+pub fn run_closed_loop<P: Policy>(
+    config: WorldConfig,
+    policy: P,
+    seconds: f64,
+) -> Result<RunReport> {
+    run_closed_loop_recorded(config, policy, seconds, None)
+}
+
+/// As [`run_closed_loop`], also writing the trial to `recorder`: both
+/// sensors' frames (and the base pair), and at every command tick the
+/// robot's twist (tool frame), pose (base frame) and the force at the
+/// fingers (tool frame).
+pub fn run_closed_loop_recorded<P: Policy>(
+    config: WorldConfig,
+    policy: P,
+    seconds: f64,
+    mut recorder: Option<&mut tactile::record::Recorder>,
+) -> Result<RunReport> {
+    if !(seconds.is_finite() && seconds > 0.0) {
+        return Err(Error::invalid(
+            "seconds",
+            format!("{seconds} must be positive"),
+        ));
+    }
+    let faults = config.faults.clone();
+    let shaping = config.shaping;
+    let pipeline = config.pipeline;
+    let mut world = World::new(config)?;
+    let mut controller = TactileCompliance::new(pipeline, policy, shaping, &mut world.robot)?;
+    let (rows, cols) = (pipeline.image_rows, pipeline.image_cols);
+    let mut pair = FramePair {
+        left: Frame::blank(SensorId::Left, rows, cols),
+        right: Frame::blank(SensorId::Right, rows, cols),
+    };
+    // Tare on the grasp before anyone pushes.
+    world.read_frames(&mut pair)?;
+    controller.tare(&pair)?;
+    if let Some(rec) = recorder.as_deref_mut() {
+        rec.base_image(&pair.left)?;
+        rec.base_image(&pair.right)?;
+    }
+
+    let start = world.robot.state()?.position;
+    let cmd_period_ns = (1e9 / world.config.profile.robot.rate_hz).round() as u64;
+    let frame_period_s = 1.0 / world.config.camera_hz;
+    let end_ns = (seconds * 1e9).round() as u64;
+    let mut next_cmd_ns = 0u64;
+    let dt_cmd = cmd_period_ns as f64 * 1e-9;
+    let mut log = RunLog::new(
+        start,
+        dt_cmd,
+        world.robot.workspace(),
+        &faults,
+        (seconds * world.config.profile.robot.rate_hz) as usize + 2,
+    );
+    while world.time_ns < end_ns {
+        let now = world.time_ns;
+        let t_s = now as f64 * 1e-9;
+        let stale = faults
+            .iter()
+            .any(|f| f.kind == FaultKind::StaleSensor && t_s >= f.at_s);
+        if now >= world.next_frame_ns() && !stale {
+            let t = std::time::Instant::now();
+            world.read_frames(&mut pair)?;
+            let render = t.elapsed();
+            controller.perceive(&pair);
+            if let Some(rec) = recorder.as_deref_mut() {
+                rec.image(&pair.left)?;
+                rec.image(&pair.right)?;
+            }
+            log.frames += 1;
+            if (t.elapsed() - render).as_secs_f64() > frame_period_s {
+                log.missed += 1;
+            }
+        }
+        if now >= next_cmd_ns {
+            let t = std::time::Instant::now();
+            let report = controller.command_step(now, &mut world.robot)?;
+            if t.elapsed().as_secs_f64() > dt_cmd {
+                log.missed += 1;
+            }
+            let state = world.robot.state()?;
+            if let Some(rec) = recorder.as_deref_mut() {
+                let q = nalgebra::UnitQuaternion::from_rotation_matrix(&state.tool_to_base);
+                rec.twist(now, (state.tool_to_base.inverse() * state.velocity).into())?;
+                rec.pose(now, state.position.into(), [q.i, q.j, q.k, q.w])?;
+                rec.wrench(now, world.finger_force_tool()?.into(), [0.0; 3])?;
+            }
+            log.command_tick(t_s, &report, &state.position, &world.human_force);
+            next_cmd_ns += cmd_period_ns;
+        }
+        world.step()?;
+    }
+    let last = world.robot.state()?.position;
+    let name = world.config.profile.robot.name.to_string();
+    Ok(log.report(name, seconds, &controller, last, world.operator.released()))
+}
+
+/// What a closed loop measures as it runs, for its [`RunReport`].
+pub(super) struct RunLog {
+    start: Vector3<f64>,
+    dt_cmd: f64,
+    workspace: tactile::embodiment::WorkspaceBox,
+    faults: Vec<Fault>,
+    max_speed: f64,
+    max_accel: f64,
+    max_jerk: f64,
+    prev_v: Option<Vector3<f64>>,
+    prev_a: Option<Vector3<f64>>,
+    left_workspace: bool,
+    pub(super) missed: u64,
+    pub(super) frames: u64,
+    pub(super) frames_skipped: u64,
+    samples: Vec<Sample>,
+    stopped_at: Vec<Option<f64>>,
+}
+
+impl RunLog {
+    pub(super) fn new(
+        start: Vector3<f64>,
+        dt_cmd: f64,
+        workspace: tactile::embodiment::WorkspaceBox,
+        faults: &[Fault],
+        ticks: usize,
+    ) -> Self {
+        RunLog {
+            start,
+            dt_cmd,
+            workspace,
+            faults: faults.to_vec(),
+            max_speed: 0.0,
+            max_accel: 0.0,
+            max_jerk: 0.0,
+            prev_v: None,
+            prev_a: None,
+            left_workspace: false,
+            missed: 0,
+            frames: 0,
+            frames_skipped: 0,
+            samples: Vec::with_capacity(ticks),
+            stopped_at: vec![None; faults.len()],
+        }
+    }
+
+    /// One command tick at `t_s`: the command's speed, acceleration and
+    /// jerk, whether it left the box, when each fault's stop was reached.
+    pub(super) fn command_tick(
+        &mut self,
+        t_s: f64,
+        report: &tactile::controller::StepReport,
+        position: &Vector3<f64>,
+        human_force: &Vector3<f64>,
+    ) {
+        let v = report.velocity;
+        self.max_speed = self.max_speed.max(v.norm());
+        if let Some(pv) = self.prev_v {
+            let a = (v - pv) / self.dt_cmd;
+            self.max_accel = self.max_accel.max(a.norm());
+            if let Some(pa) = self.prev_a {
+                self.max_jerk = self.max_jerk.max(((a - pa) / self.dt_cmd).norm());
+            }
+            self.prev_a = Some(a);
+        }
+        self.prev_v = Some(v);
+        if !self.workspace.contains(&report.position, 1e-9) {
+            self.left_workspace = true;
+        }
+        for (k, f) in self.faults.iter().enumerate() {
+            if self.stopped_at[k].is_none() && t_s >= f.at_s && v.norm() == 0.0 {
+                self.stopped_at[k] = Some((t_s - f.at_s) * 1e3);
+            }
+        }
+        self.samples.push(Sample {
+            t_s,
+            velocity: v.into(),
+            commanded: report.position.into(),
+            position: (*position).into(),
+            human_force: (*human_force).into(),
+            hold: report.hold,
+        });
+    }
+
+    pub(super) fn report<P: Policy>(
+        self,
+        embodiment: String,
+        seconds: f64,
+        controller: &TactileCompliance<P>,
+        final_position: Vector3<f64>,
+        operator_released: bool,
+    ) -> RunReport {
+        let telemetry = controller.telemetry();
+        RunReport {
+            embodiment,
+            seconds,
+            ticks: controller.command.ticks(),
+            frames: self.frames,
+            frames_skipped: self.frames_skipped,
+            missed_deadlines: self.missed,
+            start_position: self.start.into(),
+            final_position: final_position.into(),
+            max_speed: self.max_speed,
+            max_accel: self.max_accel,
+            max_jerk: self.max_jerk,
+            left_workspace: self.left_workspace,
+            tick_p50_us: telemetry.command.p50_us,
+            tick_p99_us: telemetry.command.p99_us,
+            perception_p50_us: telemetry.perception.p50_us,
+            policy_p50_us: telemetry.policy.p50_us,
+            operator_released,
+            faults: self
+                .faults
+                .iter()
+                .zip(self.stopped_at)
+                .map(|(f, s)| FaultReport {
+                    kind: f.kind,
+                    at_s: f.at_s,
+                    stopped_within_ms: s,
+                })
+                .collect(),
+            samples: self.samples,
+        }
+    }
+}
