@@ -1,0 +1,252 @@
+//! What the adapter needs to know about the printer, and its checks.
+
+use std::time::Duration;
+
+use nalgebra::Rotation3;
+
+use crate::embodiment::{Limits, WorkspaceBox};
+use crate::error::{Error, Result};
+
+/// Longest line [`super::GcodeGantry::send_gcode`] accepts, bytes.
+pub const MAX_USER_LINE: usize = 96;
+
+/// The firmware family on the other end.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum Dialect {
+    /// Marlin (and firmwares that speak like it: numbered, checksummed lines,
+    /// `ok` flow control, `Resend:`).
+    Marlin,
+}
+
+/// A printer axis.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Axis {
+    /// X.
+    X,
+    /// Y.
+    Y,
+    /// Z.
+    Z,
+}
+
+impl Axis {
+    /// 0, 1, 2 for X, Y, Z.
+    pub fn index(self) -> usize {
+        match self {
+            Axis::X => 0,
+            Axis::Y => 1,
+            Axis::Z => 2,
+        }
+    }
+
+    /// `X`, `Y` or `Z`.
+    pub fn letter(self) -> char {
+        ['X', 'Y', 'Z'][self.index()]
+    }
+}
+
+/// Where one base-frame axis goes on the printer.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AxisMap {
+    /// The printer axis.
+    pub axis: Axis,
+    /// `false`: base + is printer +; `true`: base + is printer −.
+    pub inverted: bool,
+}
+
+/// How the printer's position reports are read.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Units {
+    /// Millimetres: the `X: Y: Z:` fields of `M114` (the firmware's logical
+    /// position; moves are always sent in millimetres, G21).
+    Millimetres,
+    /// Stepper counts (`Count X: Y: Z:` of Marlin's `M114`, the position the
+    /// motors have reached) divided by these steps per millimetre, per
+    /// printer axis X, Y, Z.
+    Steps {
+        /// Steps per millimetre of printer axes X, Y, Z.
+        per_mm: [f64; 3],
+    },
+}
+
+/// Everything the adapter needs to know about the printer.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GcodeConfig {
+    /// The serial device (`/dev/ttyUSB0`, a pty).
+    pub port: String,
+    /// Baud rate.
+    pub baud: u32,
+    /// The firmware family.
+    pub dialect: Dialect,
+    /// Base-frame axes x, y, z → printer axes (a permutation) and signs.
+    pub axes: [AxisMap; 3],
+    /// Base-frame position of the printer's origin (0, 0, 0), m.
+    pub origin_m: [f64; 3],
+    /// How position reports are read.
+    pub units: Units,
+    /// Where the tool may go, base frame, m (the soft limits).
+    pub workspace: WorkspaceBox,
+    /// The gantry's limits (the speed is also enforced here).
+    pub limits: Limits,
+    /// Tool orientation in the base frame (held).
+    pub tool_to_base: Rotation3<f64>,
+    /// One move per this period (20–50 ms).
+    pub cadence: Duration,
+    /// Lines that may be unanswered at once (1–8; 2–4 is sensible).
+    pub window: usize,
+    /// An `M114` every this many ticks (when the window has room).
+    pub poll_every: u32,
+    /// Longest wait for an answer (any `ok`, `busy:` or resend).
+    pub ack_timeout: Duration,
+    /// Longest wait for the handshake and the first position.
+    pub connect_timeout: Duration,
+    /// Longest wait for `M410`'s answer before `M112`.
+    pub stop_timeout: Duration,
+    /// No `command` for this long: hold still.
+    pub command_timeout: Duration,
+    /// Lines sent once after `G91` (for example `M220 S100`, `G92 ...`).
+    pub init_commands: Vec<String>,
+}
+
+impl GcodeConfig {
+    /// The gantry3d profile's numbers (its box, limits and tool
+    /// orientation) for a Marlin printer on `port` at 115200 baud: base
+    /// axes = printer axes, origins together, 50 ms cadence, window 3.
+    pub fn gantry3d(port: impl Into<String>) -> Self {
+        let profile = crate::embodiment::profiles::Profile::by_name("gantry3d")
+            .unwrap_or_else(|_| unreachable!("gantry3d is a built-in profile"));
+        GcodeConfig {
+            port: port.into(),
+            baud: 115_200,
+            dialect: Dialect::Marlin,
+            axes: [
+                AxisMap {
+                    axis: Axis::X,
+                    inverted: false,
+                },
+                AxisMap {
+                    axis: Axis::Y,
+                    inverted: false,
+                },
+                AxisMap {
+                    axis: Axis::Z,
+                    inverted: false,
+                },
+            ],
+            origin_m: [0.0; 3],
+            units: Units::Millimetres,
+            workspace: profile.workspace,
+            limits: profile.limits,
+            tool_to_base: profile.tool_to_base,
+            cadence: Duration::from_millis(50),
+            window: 3,
+            poll_every: 2,
+            ack_timeout: Duration::from_secs(2),
+            connect_timeout: Duration::from_secs(10),
+            stop_timeout: Duration::from_millis(500),
+            command_timeout: Duration::from_millis(250),
+            init_commands: Vec::new(),
+        }
+    }
+
+    /// Checks every value.
+    pub fn validate(&self) -> Result<()> {
+        self.workspace.validate()?;
+        self.limits.validate("gantry limits")?;
+        let mut seen = [false; 3];
+        for m in &self.axes {
+            seen[m.axis.index()] = true;
+        }
+        if seen != [true; 3] {
+            return Err(Error::invalid(
+                "axis mapping",
+                format!("{:?} must use each printer axis once", self.axes),
+            ));
+        }
+        if let Units::Steps { per_mm } = self.units {
+            if !per_mm.iter().all(|s| s.is_finite() && *s > 0.0) {
+                return Err(Error::invalid(
+                    "steps per mm",
+                    format!("{per_mm:?} must be finite and positive"),
+                ));
+            }
+        }
+        if !self.origin_m.iter().all(|v| v.is_finite()) {
+            return Err(Error::invalid("origin", format!("{:?}", self.origin_m)));
+        }
+        let ms = self.cadence.as_secs_f64() * 1e3;
+        if !(5.0..=500.0).contains(&ms) {
+            return Err(Error::invalid(
+                "cadence",
+                format!("{ms} ms (need 5..=500 ms; 20-50 ms is usual)"),
+            ));
+        }
+        if !(1..=8).contains(&self.window) {
+            return Err(Error::invalid(
+                "window",
+                format!("{} lines (need 1..=8)", self.window),
+            ));
+        }
+        if self.poll_every == 0 {
+            return Err(Error::invalid("poll_every", "0 ticks (need >= 1)"));
+        }
+        if self.baud == 0 {
+            return Err(Error::invalid("baud rate", "0"));
+        }
+        for (what, d) in [
+            ("ack_timeout", self.ack_timeout),
+            ("connect_timeout", self.connect_timeout),
+            ("stop_timeout", self.stop_timeout),
+            ("command_timeout", self.command_timeout),
+        ] {
+            if d.is_zero() {
+                return Err(Error::invalid(what, "zero"));
+            }
+        }
+        for line in &self.init_commands {
+            check_user_line(line)?;
+        }
+        Ok(())
+    }
+}
+
+/// Checks a user G-code line: 1 to [`MAX_USER_LINE`] printable ASCII
+/// characters, no `*` (it would end the line before its checksum) or `;` (a
+/// comment would swallow the checksum).
+pub fn check_user_line(line: &str) -> Result<()> {
+    let ok = !line.is_empty()
+        && line.len() <= MAX_USER_LINE
+        && line
+            .bytes()
+            .all(|b| (0x20..0x7f).contains(&b) && b != b'*' && b != b';');
+    if ok {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            "G-code line",
+            format!(
+                "{line:?}: 1 to {MAX_USER_LINE} printable ASCII characters, without '*' or ';'"
+            ),
+        ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn configs_are_checked() {
+        let mut c = GcodeConfig::gantry3d("/dev/null");
+        c.validate().unwrap();
+        c.axes[1].axis = Axis::X;
+        assert!(c.validate().is_err());
+        let mut c = GcodeConfig::gantry3d("/dev/null");
+        c.window = 0;
+        assert!(c.validate().is_err());
+        let mut c = GcodeConfig::gantry3d("/dev/null");
+        c.init_commands.push("G1 X1*3".into());
+        assert!(c.validate().is_err());
+    }
+}
