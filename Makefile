@@ -50,7 +50,7 @@ lint: setup
 test: lint
 	$(CARGO) test --workspace --quiet
 	@echo "the core alone (tactile --no-default-features): pipeline, policy, controller;" \
-		"skipped there, needing features: pipeline_reference, opencv_parity (record, opencv), gcode_wire, gcode_virtual_printer (gcode)"
+		"skipped there, needing features: pipeline_reference, opencv_parity (record, opencv), gcode_link, gcode_wire, gcode_virtual_printer (gcode)"
 	$(CARGO) test -p tactile --no-default-features --quiet
 	$(VENV_PY) bench/python_pipeline.py --check
 	TACTILE_BIN=target/debug/tactile $(VENV_PY) -m pytest -q tests/python

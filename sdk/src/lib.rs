@@ -27,6 +27,44 @@
 //!
 //! Every fallible call returns [`Result`]; [`Error::kind`] classifies the
 //! failure for code (and the C API) that reacts to it.
+//!
+//! # From images to a velocity
+//!
+//! Load a model with [`policy::load`] (it comes with the pipeline it was
+//! trained on), give the pipeline each finger's base image once, then turn
+//! each pair of frames into a tool-frame velocity. Here the model is a
+//! linear map written on the spot (a real one is a trained file, such as the
+//! shipped `policy::find_model(policy::DEFAULT_MODEL)`), and the fingers
+//! are untouched, so the answer is zero:
+//!
+//! ```
+//! use tactile::frame::{RgbImage, SensorId};
+//! use tactile::perception::{Pipeline, PipelineConfig};
+//! use tactile::policy::{LoadOptions, ModelMetadata, Policy, load_bytes, mlp_model};
+//!
+//! let trained_on = PipelineConfig::default();
+//! let card = serde_json::json!({ "architecture": "linear" });
+//! let metadata = ModelMetadata::for_pipeline(&trained_on, &card);
+//! let shape = trained_on.tensor_shape();
+//! let inputs = shape.iter().product::<usize>();
+//! let model = mlp_model(shape, &metadata, &[(vec![1e-3; 3 * inputs], vec![0.0; 3])]);
+//!
+//! let mut loaded = load_bytes("linear", &model, &LoadOptions::default())?;
+//! let mut pipeline = Pipeline::new(loaded.pipeline)?;
+//! let base = RgbImage::new(320, 427);
+//! pipeline.set_base(SensorId::Left, &base)?;
+//! pipeline.set_base(SensorId::Right, &base)?;
+//! let tensor = pipeline.process(&base, &base)?;
+//! let velocity = loaded.policy.infer(tensor)?;
+//! assert_eq!(velocity, [0.0; 3]);
+//! # Ok::<(), tactile::Error>(())
+//! ```
+//!
+//! The controller ([`controller::TactileCompliance`]) adds the safety
+//! shaping and the robot; `examples/rust/closed_loop.rs` runs it all on a
+//! simulated robot.
+
+#![deny(missing_docs)]
 
 pub mod clock;
 pub mod controller;
