@@ -4,6 +4,7 @@
 #   make train  demonstrations -> dataset -> training -> models/ (committed)
 #   make test   format, lint and every test (Rust, C/C++ later, Python)
 #   make bench  tactile bench, criterion benches, and the side-by-side Python run
+#   make docs   the user guide (docs/, mdBook) and the API docs, in out/docs/book
 SHELL := bash
 .SHELLFLAGS := -eu -o pipefail -c
 .DEFAULT_GOAL := demo
@@ -12,7 +13,7 @@ CARGO ?= cargo
 VENV_PY := .venv/bin/python
 export ORT_DYLIB_PATH ?= $(CURDIR)/.deps/onnxruntime/lib/libonnxruntime.so
 
-.PHONY: setup demo train train-check test lint bench compare clean lib header check-abi test-c test-cpp test-python install fuzz
+.PHONY: setup demo train train-check test lint bench compare clean lib header check-abi test-c test-cpp test-python install fuzz docs
 
 FUZZ_SECONDS ?= 60
 
@@ -132,6 +133,25 @@ bench: setup
 compare: setup
 	$(CARGO) build --release --quiet -p tactile-cli
 	$(VENV_PY) bench/compare.py --tactile target/release/tactile
+
+# The user guide (docs/, mdBook) in out/docs/book, with the API docs copied
+# into out/docs/book/api so that the guide's links to ../api/ resolve.
+# cargo doc covers the workspace's libraries except tactile-capi, whose
+# library is also called `tactile` (rustdoc refuses two crates of one name;
+# include/tactile.h documents the C API), and not the binaries (the CLI's
+# `tactile` would overwrite the SDK's pages). Fails on any warning: mdbook's,
+# rustdoc's (-D warnings) and a broken link (docs/check_links.py).
+MDBOOK ?= $(or $(shell command -v mdbook),$(or $(CARGO_HOME),$(HOME)/.cargo)/bin/mdbook)
+
+docs: setup
+	mkdir -p out/docs
+	$(MDBOOK) build docs 2>out/docs/mdbook.log || { cat out/docs/mdbook.log >&2; exit 1; }
+	if grep -v ' INFO ' out/docs/mdbook.log >&2; then echo "make docs: mdbook warned" >&2; exit 1; fi
+	RUSTDOCFLAGS="-D warnings" $(CARGO) doc --quiet --workspace --no-deps --lib --exclude tactile-capi
+	rm -rf out/docs/book/api
+	cp -a target/doc out/docs/book/api
+	$(VENV_PY) docs/check_links.py out/docs/book
+	@echo "make docs: out/docs/book/index.html"
 
 clean:
 	$(CARGO) clean

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # One idempotent set-up for a fresh machine: system packages, the ONNX Runtime
-# library, and the Python venv the tests use. Fast (about a second) when
-# everything is already there; `make demo` and `make test` call it first.
+# library, the Python venv the tests use, and the tools of `make test` and
+# `make docs` (cargo-fuzz, mdbook). Fast (about a second) when everything is
+# already there; `make demo`, `make test` and `make docs` call it first.
 #
 #   scripts/setup.sh          install what is missing
 #   scripts/setup.sh --check  report what is missing, install nothing
@@ -60,6 +61,18 @@ if ! command -v cargo-fuzz >/dev/null 2>&1 && [[ ! -x "$HOME/.cargo/bin/cargo-fu
     ((CHECK_ONLY)) && die "cargo-fuzz missing"
     log "installing cargo-fuzz"
     cargo install --quiet --locked cargo-fuzz@0.13.2 || die "cargo install cargo-fuzz failed"
+fi
+
+# --- mdBook (make docs: the user guide) -------------------------------------
+# Pinned; built without its `serve` and `watch` features (a web server and a
+# file watcher, with their dependencies: `make docs` only builds).
+MDBOOK_VERSION="0.5.4"
+mdbook_ok() { [[ "$("$1" --version 2>/dev/null)" == "mdbook v$MDBOOK_VERSION" ]]; }
+if ! mdbook_ok mdbook && ! mdbook_ok "${CARGO_HOME:-$HOME/.cargo}/bin/mdbook"; then
+    ((CHECK_ONLY)) && die "mdbook $MDBOOK_VERSION missing"
+    log "installing mdbook $MDBOOK_VERSION (a few minutes, once)"
+    cargo install --quiet --locked "mdbook@$MDBOOK_VERSION" --no-default-features --features search \
+        || die "cargo install mdbook failed"
 fi
 
 # --- ONNX Runtime -----------------------------------------------------------
