@@ -135,18 +135,23 @@ compare: setup
 	$(VENV_PY) bench/compare.py --tactile target/release/tactile
 
 # The user guide (docs/, mdBook) in out/docs/book, with the API docs copied
-# into out/docs/book/api so that the guide's links to ../api/ resolve.
+# into out/docs/book/api, where the guide's links (api/...) point.
 # cargo doc covers the workspace's libraries except tactile-capi, whose
 # library is also called `tactile` (rustdoc refuses two crates of one name;
 # include/tactile.h documents the C API), and not the binaries (the CLI's
-# `tactile` would overwrite the SDK's pages). Fails on any warning: mdbook's,
-# rustdoc's (-D warnings) and a broken link (docs/check_links.py).
+# `tactile` would overwrite the SDK's pages). The guide's example programs
+# (docs/examples/) are compiled, not run. Fails on any warning: mdbook's,
+# the compilers', rustdoc's (-D warnings) and a broken link
+# (docs/check_links.py; docs/pending-links.txt lists targets still to come).
 MDBOOK ?= $(or $(shell command -v mdbook),$(or $(CARGO_HOME),$(HOME)/.cargo)/bin/mdbook)
 
 docs: setup
 	mkdir -p out/docs
 	$(MDBOOK) build docs 2>out/docs/mdbook.log || { cat out/docs/mdbook.log >&2; exit 1; }
 	if grep -v ' INFO ' out/docs/mdbook.log >&2; then echo "make docs: mdbook warned" >&2; exit 1; fi
+	$(CC) -std=c11 $(CWARN) -Iinclude -fsyntax-only docs/examples/step_loop.c
+	$(CXX) -std=c++17 $(CWARN) -Iinclude -Ibindings/cpp -fsyntax-only docs/examples/step_loop.cpp
+	$(VENV_PY) -m py_compile docs/examples/step_loop.py
 	RUSTDOCFLAGS="-D warnings" $(CARGO) doc --quiet --workspace --no-deps --lib --exclude tactile-capi
 	rm -rf out/docs/book/api
 	cp -a target/doc out/docs/book/api
