@@ -56,7 +56,7 @@ pub(crate) fn load_closed_loop_policy(
 /// Policy models (ONNX): check one against the model contract, run it on a
 /// tensor, or write an example.
 ///
-/// The contract (DESIGN.md §3): one input `tactile` [N, C, H, W] f32, one
+/// The contract (docs/src/model-contract.md): one input `tactile` [N, C, H, W] f32, one
 /// output `velocity` [N, 3] f32 in m/s in the tool frame, and the metadata
 /// properties tactile.representation, tactile.grid, tactile.preprocessing,
 /// tactile.velocity_frame, tactile.velocity_units and tactile.model_card.

@@ -1,7 +1,7 @@
 //! Images and frames: the data contract between sensors and perception.
 //!
 //! A frame is an 8-bit RGB image, row-major, with the sensor it came from, a
-//! sequence number and two monotonic timestamps (DESIGN.md §3 "images").
+//! sequence number and two monotonic timestamps (docs/src/model-contract.md "images").
 
 use std::fmt;
 

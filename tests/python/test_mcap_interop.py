@@ -146,7 +146,7 @@ def test_python_written_recordings_replay_through_tactile(tmp_path, reorder):
     model = tmp_path / "ref.onnx"
     tactile("policy", "example", model, "--kind", "reference", "--representation", "hhd")
     report = tactile("replay", path, "--policy", model, "--fast", "--json")
-    # No base image topic: each side's first frame is the base (DESIGN.md).
+    # No base image topic: each side's first frame is the base (docs/src/recording-format.md).
     assert report["frames"] == 12
     assert report["compared"] == 12
     assert report["truncated"] is None

@@ -30,7 +30,7 @@ def run_metrics(tmp_path, t, path, start, goal, force):
 
 
 def reference(t, path, start, goal, force):
-    """The six metrics as DESIGN.md and the paper define them, here."""
+    """The six metrics as docs/src/qualifying.md and the paper define them, here."""
     path, start, goal = np.asarray(path, float), np.asarray(start, float), np.asarray(goal, float)
     n = len(path)
     line = start + np.linspace(0.0, 1.0, max(n, 2))[:, None] * (goal - start)

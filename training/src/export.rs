@@ -1,4 +1,4 @@
-//! ONNX export in the model contract of DESIGN.md §3: one input `tactile`
+//! ONNX export in the model contract of docs/src/model-contract.md: one input `tactile`
 //! `[N, C, H, W]`, one output `velocity` `[N, 3]` in m/s (tool frame), the
 //! six metadata properties, normalisation inside the graph, batch dynamic.
 //!

@@ -10,7 +10,7 @@
 //! - [`nets`]: the encoders (SFE, 3-layer CNN, ResNet-18) and the MLP, in
 //!   candle.
 //! - [`train`]: pre-training, behaviour cloning, the linear baseline.
-//! - [`export`]: ONNX in the model contract of DESIGN.md §3, built with the
+//! - [`export`]: ONNX in the model contract of docs/src/model-contract.md, built with the
 //!   ONNX schema's generated types (candle-onnx), normalisation inside.
 //!
 //! Never linked into libtactile.

@@ -3,7 +3,7 @@
 //! [`Pipeline`] is the entry point: give it each sensor's base (undeformed)
 //! image once with [`Pipeline::set_base`], then a left/right pair per tick
 //! with [`Pipeline::process`]; it returns the tensor of the configured
-//! [`Representation`] in the contract layout of DESIGN.md §3.
+//! [`Representation`] in the contract layout of docs/src/model-contract.md.
 //!
 //! The stages are modules of their own, usable alone:
 //! [`gray`] (OpenCV's RGB→gray), [`farneback`] (dense flow, OpenCV's
@@ -96,7 +96,7 @@ impl FromStr for Mode {
     }
 }
 
-/// What the pipeline hands to a policy (DESIGN.md §3).
+/// What the pipeline hands to a policy (docs/src/model-contract.md).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Representation {
     /// Shear field, `[4, 13, 18]`: left u, left v, right u, right v (pixels).

@@ -1,4 +1,4 @@
-//! The policy model contract (DESIGN.md §3), checked field by field.
+//! The policy model contract (docs/src/model-contract.md), checked field by field.
 
 use std::collections::HashMap;
 

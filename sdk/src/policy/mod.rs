@@ -3,7 +3,7 @@
 //! A [`Policy`] maps one tensor in the layout of its representation to a
 //! velocity `[vx, vy, vz]` in metres per second in the tool frame. The ONNX
 //! Runtime implementation ([`OnnxPolicy`]) checks the model contract of
-//! DESIGN.md §3 at load ([`ModelContract`]) and refuses a model that does
+//! the model contract (docs/src/model-contract.md) at load ([`ModelContract`]) and refuses a model that does
 //! not fit the pipeline it will be fed by, naming the field.
 
 mod contract;

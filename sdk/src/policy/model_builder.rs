@@ -1,4 +1,4 @@
-//! Writes policy models in the contract's format (DESIGN.md §3): one input
+//! Writes policy models in the contract's format (docs/src/model-contract.md): one input
 //! `tactile` `[N, C, H, W]`, one output `velocity` `[N, 3]`, the required
 //! metadata. Used by the tests (models whose output is computable by hand)
 //! and by the training tools' export.

@@ -1,4 +1,4 @@
-//! The ROS 2 message types of the recording contract (DESIGN.md §3), their
+//! The ROS 2 message types of the recording contract (docs/src/recording-format.md), their
 //! schemas (`ros2msg`, dependencies appended as `MSG:` sections, as ROS 2
 //! bag writers embed them) and their CDR encoding.
 

@@ -1,5 +1,5 @@
 //! Recordings of GelSlim streams: MCAP files with ROS 2 message types (CDR),
-//! as DESIGN.md §3 fixes them, so `ros2 bag`, Foxglove and the Python
+//! as the recording contract (docs/src/recording-format.md) fixes them, so `ros2 bag`, Foxglove and the Python
 //! `mcap` readers open them; and replay of such files as sensors.
 //!
 //! Topics: `/gelslim/{left,right}/image` and `/gelslim/{left,right}/base_image`

@@ -362,7 +362,7 @@ impl Recording {
             .map(|f| f.image.size())
     }
 
-    /// The base image of a side: its first recorded base, or (DESIGN.md) its
+    /// The base image of a side: its first recorded base, or (docs/src/recording-format.md) its
     /// first frame when the file has none.
     pub fn base(&self, side: SensorId) -> Option<&RecordedFrame> {
         self.bases[side.index()]

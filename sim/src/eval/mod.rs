@@ -1,5 +1,5 @@
 //! Evaluation: the six metrics of a goal-reaching trial (paper section
-//! 4.B.3, DESIGN.md §4), and open-loop replay of a recording through a
+//! 4.B.3; docs/src/qualifying.md), and open-loop replay of a recording through a
 //! policy.
 
 mod metrics;

@@ -1,7 +1,7 @@
 //! The contact model: from a wrench on the grasped object to what each gel
 //! feels, and from that load to the gel's displacement field.
 //!
-//! Frames (DESIGN.md §3): in the tool frame T, z is the approach axis, y
+//! Frames (docs/src/model-contract.md): in the tool frame T, z is the approach axis, y
 //! points from the right finger to the left one, x = y × z. Each sensor has
 //! its own frame S: u along image columns, v along image rows, n = u × v the
 //! gel normal, pointing out of the gel towards the object. A [`Mounting`] is

@@ -51,7 +51,7 @@ pub struct FarnebackParams {
 }
 
 impl FarnebackParams {
-    /// The reference pipeline's parameters (DESIGN.md §3 "shear field").
+    /// The reference pipeline's parameters (docs/src/model-contract.md "shear field").
     pub const REFERENCE: FarnebackParams = FarnebackParams {
         pyr_scale: 0.5,
         levels: 3,
