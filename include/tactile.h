@@ -76,9 +76,18 @@
 #define TACTILE_HOLD_STOPPED 3
 
 /**
- * `tactile_pipeline_options.mode`: the reference pipeline.
+ * `tactile_pipeline_options.mode`: as the model declares (its
+ * `tactile.preprocessing`), the default. Where there is no model
+ * (`tactile_pipeline_new`, or `tactile_sim_run` with the reference policy)
+ * it means compat.
+ *
+ * Why the numbers are not in order: 0.1 had compat = 0 and fast = 1. A
+ * program built against that header keeps its meaning here: its fast is
+ * still fast, and its compat (0) is now "as the model declares", which is
+ * compat wherever there is no model and differs only where 0.1 refused
+ * the model (trained on fast, loaded for compat).
  */
-#define TACTILE_MODE_COMPAT 0
+#define TACTILE_MODE_FROM_MODEL 0
 
 /**
  * `tactile_pipeline_options.mode`: flow at half resolution.
@@ -86,9 +95,17 @@
 #define TACTILE_MODE_FAST 1
 
 /**
- * `tactile_pipeline_options.representation`: natural HHD, `[8, 13, 18]`.
+ * `tactile_pipeline_options.mode`: the reference pipeline.
  */
-#define TACTILE_REPRESENTATION_HHD 0
+#define TACTILE_MODE_COMPAT 2
+
+/**
+ * `tactile_pipeline_options.representation`: as the model declares (its
+ * `tactile.representation`, and for TAC its `tactile.grid` as
+ * `tac_rows`x`tac_cols`), the default. Without a model it means HHD. The
+ * numbering keeps 0.1's sf and tac values, as for the modes.
+ */
+#define TACTILE_REPRESENTATION_FROM_MODEL 0
 
 /**
  * `tactile_pipeline_options.representation`: shear field, `[4, 13, 18]`.
@@ -99,6 +116,11 @@
  * `tactile_pipeline_options.representation`: both images, `[6, tac_rows, tac_cols]`.
  */
 #define TACTILE_REPRESENTATION_TAC 2
+
+/**
+ * `tactile_pipeline_options.representation`: natural HHD, `[8, 13, 18]`.
+ */
+#define TACTILE_REPRESENTATION_HHD 3
 
 /**
  * The left sensor.
@@ -218,6 +240,12 @@ typedef struct tactile_synthetic tactile_synthetic;
 /**
  * How to build a pipeline. Initialise with
  * `tactile_pipeline_options_default`, then change fields.
+ *
+ * Left at their defaults, `mode` and `representation` take what the model
+ * declares when the options go with one (`tactile_policy_load`,
+ * `tactile_controller_new`), so the shipped models load as they are; a
+ * value set explicitly is checked against the model instead, and a
+ * mismatch is `TACTILE_ERR_MODEL` naming the metadata field.
  */
 typedef struct {
   /**
@@ -225,11 +253,13 @@ typedef struct {
    */
   uint32_t struct_size;
   /**
-   * `TACTILE_MODE_*`. Default compat.
+   * `TACTILE_MODE_*`. Default `TACTILE_MODE_FROM_MODEL` (compat
+   * without a model).
    */
   uint32_t mode;
   /**
-   * `TACTILE_REPRESENTATION_*`. Default HHD.
+   * `TACTILE_REPRESENTATION_*`. Default
+   * `TACTILE_REPRESENTATION_FROM_MODEL` (HHD without a model).
    */
   uint32_t representation;
   /**
@@ -241,7 +271,8 @@ typedef struct {
    */
   uint32_t image_cols;
   /**
-   * TAC only: rows of the resized images. Default 80.
+   * TAC only: rows of the resized images. Default 80 (a TAC
+   * representation taken from the model takes the model's grid).
    */
   uint32_t tac_rows;
   /**
@@ -334,7 +365,8 @@ typedef struct {
    */
   uint32_t struct_size;
   /**
-   * The pipeline (its `struct_size` must be set too).
+   * The pipeline (its `struct_size` must be set too). Its default mode
+   * and representation (`FROM_MODEL`) are the policy's.
    */
   tactile_pipeline_options pipeline;
   /**
@@ -447,7 +479,9 @@ typedef struct {
    */
   double stale_sensor_at_s;
   /**
-   * `TACTILE_MODE_*` of the pipeline. Default compat.
+   * `TACTILE_MODE_*` of the pipeline. Default `TACTILE_MODE_FROM_MODEL`:
+   * the policy's, compat for the reference policy. With a policy, another
+   * mode than its own is `TACTILE_ERR_MODEL`.
    */
   uint32_t mode;
 } tactile_sim_options;
@@ -567,8 +601,9 @@ tactile_status tactile_robot_from_profile(const char *name, tactile_robot *robot
 /**
  * Builds a step-form controller around `policy`, whose ownership moves
  * to the controller whether or not the call succeeds (do not free it).
- * The policy must fit the pipeline of `options`. On failure `*out` is
- * NULL. Thread safety: any thread.
+ * The policy must fit the pipeline of `options`, whose `FROM_MODEL` mode
+ * and representation (the defaults) are the policy's own. On failure
+ * `*out` is NULL. Thread safety: any thread.
  *
  * # Safety
  * `options` must be a valid options struct; `policy` a live policy
@@ -671,8 +706,9 @@ tactile_status tactile_sim_run(const tactile_sim_options *options,
                                tactile_sim_report *report);
 
 /**
- * Fills `options` with the defaults (compat, HHD, 320x427, parallel) and
- * its `struct_size`. Thread safety: any thread.
+ * Fills `options` with the defaults (mode and representation as the
+ * model declares, compat and HHD without one; 320x427, parallel) and its
+ * `struct_size`. Thread safety: any thread.
  *
  * # Safety
  * `options` must be valid for writing one `tactile_pipeline_options`.
@@ -680,7 +716,8 @@ tactile_status tactile_sim_run(const tactile_sim_options *options,
 tactile_status tactile_pipeline_options_default(tactile_pipeline_options *options);
 
 /**
- * Builds a pipeline and all its buffers. On success `*out` is a new handle
+ * Builds a pipeline and all its buffers; `FROM_MODEL` (there is no model
+ * here) means compat and HHD. On success `*out` is a new handle
  * for `tactile_pipeline_free`; on failure `*out` is set to NULL.
  * Thread safety: any thread.
  *
@@ -760,11 +797,15 @@ tactile_status tactile_policy_options_default(tactile_policy_options *options);
 
 /**
  * Loads the ONNX model at `path` and checks it against the contract and
- * against a pipeline built with `pipeline` (NULL: the default pipeline);
- * warms it up. On failure `*out` is NULL and the last error names the
- * offending field (`TACTILE_ERR_MODEL`), or says where the runtime was
- * looked for (`TACTILE_ERR_RUNTIME`). `options` may be NULL (defaults).
- * Thread safety: any thread.
+ * against a pipeline built with `pipeline` (NULL: the defaults), whose
+ * `TACTILE_MODE_FROM_MODEL` / `TACTILE_REPRESENTATION_FROM_MODEL` (the
+ * defaults) take the model's own `tactile.preprocessing` /
+ * `tactile.representation`; warms it up. Ask for the pipeline the model
+ * runs with through `tactile_policy_metadata`. On failure `*out` is NULL
+ * and the last error names the offending field (`TACTILE_ERR_MODEL`: an
+ * explicit mode or representation the model was not trained for is one),
+ * or says where the runtime was looked for (`TACTILE_ERR_RUNTIME`).
+ * `options` may be NULL (defaults). Thread safety: any thread.
  *
  * # Safety
  * `path` must be a NUL-terminated string; `pipeline` and `options` NULL

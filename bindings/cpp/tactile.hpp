@@ -67,7 +67,8 @@ enum class Side : uint32_t { Left = TACTILE_SIDE_LEFT, Right = TACTILE_SIDE_RIGH
 /// The library's version string ("0.1.0").
 inline std::string version() { return tactile_version(); }
 
-/// Pipeline options with the library's defaults (compat, HHD, 320x427).
+/// Pipeline options with the library's defaults (mode and representation as the
+/// model declares, compat and HHD without one; 320x427).
 inline tactile_pipeline_options pipeline_defaults() {
     tactile_pipeline_options o;
     detail::check(tactile_pipeline_options_default(&o));

@@ -20,7 +20,7 @@ use sdk::sim::{
 
 use crate::args::{options, out, slice, string};
 use crate::handle::{self, Kind};
-use crate::pipeline::{load_image, tactile_pipeline_options};
+use crate::pipeline::{Declared, load_image, tactile_pipeline_options};
 use crate::policy::{self as policy_api, tactile_policy};
 use crate::status::{Failure, FfiResult, guard, tactile_status};
 
@@ -89,7 +89,8 @@ pub struct tactile_shaping {
 pub struct tactile_controller_options {
     /// `sizeof(tactile_controller_options)`, set by the _default function.
     pub struct_size: u32,
-    /// The pipeline (its `struct_size` must be set too).
+    /// The pipeline (its `struct_size` must be set too). Its default mode
+    /// and representation (`FROM_MODEL`) are the policy's.
     pub pipeline: tactile_pipeline_options,
     /// Velocity shaping.
     pub shaping: tactile_shaping,
@@ -332,8 +333,9 @@ pub unsafe extern "C" fn tactile_robot_from_profile(
 
 /// Builds a step-form controller around `policy`, whose ownership moves
 /// to the controller whether or not the call succeeds (do not free it).
-/// The policy must fit the pipeline of `options`. On failure `*out` is
-/// NULL. Thread safety: any thread.
+/// The policy must fit the pipeline of `options`, whose `FROM_MODEL` mode
+/// and representation (the defaults) are the policy's own. On failure
+/// `*out` is NULL. Thread safety: any thread.
 ///
 /// # Safety
 /// `options` must be a valid options struct; `policy` a live policy
@@ -358,7 +360,9 @@ pub unsafe extern "C" fn tactile_controller_new(
                 "controller options",
             )
         }?;
-        let pipeline = opts.pipeline.to_config()?;
+        let pipeline = opts
+            .pipeline
+            .to_config(Declared::of(policy.policy.contract()))?;
         let s = opts.shaping;
         let shaping = ShapingConfig {
             deadband_mps: s.deadband_mps,
@@ -627,7 +631,9 @@ pub struct tactile_sim_options {
     pub seed: u64,
     /// Sensors stop at this time, s; negative: never. Default -1.
     pub stale_sensor_at_s: f64,
-    /// `TACTILE_MODE_*` of the pipeline. Default compat.
+    /// `TACTILE_MODE_*` of the pipeline. Default `TACTILE_MODE_FROM_MODEL`:
+    /// the policy's, compat for the reference policy. With a policy, another
+    /// mode than its own is `TACTILE_ERR_MODEL`.
     pub mode: u32,
 }
 
@@ -642,7 +648,7 @@ impl Default for tactile_sim_options {
             goal: [0.0; 3],
             seed: 1,
             stale_sensor_at_s: -1.0,
-            mode: crate::pipeline::TACTILE_MODE_COMPAT,
+            mode: crate::pipeline::TACTILE_MODE_FROM_MODEL,
         }
     }
 }
@@ -706,12 +712,30 @@ pub unsafe extern "C" fn tactile_sim_run(
         let report = unsafe { out(report, "report") }?;
         // SAFETY: NUL-terminated as documented.
         let profile = Profile::by_name(unsafe { string(opts.profile, "profile") }?)?;
+        let declared = if policy.is_null() {
+            Declared::NO_MODEL
+        } else {
+            // SAFETY: a live handle, not used elsewhere during the call.
+            let p = unsafe { handle::get(Kind::Policy, policy, "policy") }?;
+            Declared::of(p.policy.contract())
+        };
         let mode = crate::pipeline::tactile_pipeline_options {
             mode: opts.mode,
             ..Default::default()
         }
-        .to_config()?
+        .to_config(declared)?
         .mode;
+        if !policy.is_null() && mode != declared.mode {
+            return Err(Failure::new(
+                tactile_status::TACTILE_ERR_MODEL,
+                format!(
+                    "tactile.preprocessing: the policy was trained on {:?} preprocessing \
+                     but the sim options ask for {:?}",
+                    declared.mode.name(),
+                    mode.name()
+                ),
+            ));
+        }
         let operator = if opts.use_goal != 0 {
             Operator::Goal(GoalSeeking::towards(Vector3::from(opts.goal)))
         } else {

@@ -7,16 +7,32 @@ use crate::args::{options, slice, slice_mut};
 use crate::handle::{self, Kind};
 use crate::status::{Failure, FfiResult, guard, tactile_status};
 
-/// `tactile_pipeline_options.mode`: the reference pipeline.
-pub const TACTILE_MODE_COMPAT: u32 = 0;
+/// `tactile_pipeline_options.mode`: as the model declares (its
+/// `tactile.preprocessing`), the default. Where there is no model
+/// (`tactile_pipeline_new`, or `tactile_sim_run` with the reference policy)
+/// it means compat.
+///
+/// Why the numbers are not in order: 0.1 had compat = 0 and fast = 1. A
+/// program built against that header keeps its meaning here: its fast is
+/// still fast, and its compat (0) is now "as the model declares", which is
+/// compat wherever there is no model and differs only where 0.1 refused
+/// the model (trained on fast, loaded for compat).
+pub const TACTILE_MODE_FROM_MODEL: u32 = 0;
 /// `tactile_pipeline_options.mode`: flow at half resolution.
 pub const TACTILE_MODE_FAST: u32 = 1;
-/// `tactile_pipeline_options.representation`: natural HHD, `[8, 13, 18]`.
-pub const TACTILE_REPRESENTATION_HHD: u32 = 0;
+/// `tactile_pipeline_options.mode`: the reference pipeline.
+pub const TACTILE_MODE_COMPAT: u32 = 2;
+/// `tactile_pipeline_options.representation`: as the model declares (its
+/// `tactile.representation`, and for TAC its `tactile.grid` as
+/// `tac_rows`x`tac_cols`), the default. Without a model it means HHD. The
+/// numbering keeps 0.1's sf and tac values, as for the modes.
+pub const TACTILE_REPRESENTATION_FROM_MODEL: u32 = 0;
 /// `tactile_pipeline_options.representation`: shear field, `[4, 13, 18]`.
 pub const TACTILE_REPRESENTATION_SF: u32 = 1;
 /// `tactile_pipeline_options.representation`: both images, `[6, tac_rows, tac_cols]`.
 pub const TACTILE_REPRESENTATION_TAC: u32 = 2;
+/// `tactile_pipeline_options.representation`: natural HHD, `[8, 13, 18]`.
+pub const TACTILE_REPRESENTATION_HHD: u32 = 3;
 /// The left sensor.
 pub const TACTILE_SIDE_LEFT: u32 = 0;
 /// The right sensor.
@@ -24,20 +40,29 @@ pub const TACTILE_SIDE_RIGHT: u32 = 1;
 
 /// How to build a pipeline. Initialise with
 /// `tactile_pipeline_options_default`, then change fields.
+///
+/// Left at their defaults, `mode` and `representation` take what the model
+/// declares when the options go with one (`tactile_policy_load`,
+/// `tactile_controller_new`), so the shipped models load as they are; a
+/// value set explicitly is checked against the model instead, and a
+/// mismatch is `TACTILE_ERR_MODEL` naming the metadata field.
 #[repr(C)]
 #[derive(Debug, Clone, Copy)]
 pub struct tactile_pipeline_options {
     /// `sizeof(tactile_pipeline_options)`, set by the _default function.
     pub struct_size: u32,
-    /// `TACTILE_MODE_*`. Default compat.
+    /// `TACTILE_MODE_*`. Default `TACTILE_MODE_FROM_MODEL` (compat
+    /// without a model).
     pub mode: u32,
-    /// `TACTILE_REPRESENTATION_*`. Default HHD.
+    /// `TACTILE_REPRESENTATION_*`. Default
+    /// `TACTILE_REPRESENTATION_FROM_MODEL` (HHD without a model).
     pub representation: u32,
     /// Image rows. Default 320 (GelSlim 4.0).
     pub image_rows: u32,
     /// Image columns. Default 427.
     pub image_cols: u32,
-    /// TAC only: rows of the resized images. Default 80.
+    /// TAC only: rows of the resized images. Default 80 (a TAC
+    /// representation taken from the model takes the model's grid).
     pub tac_rows: u32,
     /// TAC only: columns of the resized images. Default 107.
     pub tac_cols: u32,
@@ -50,8 +75,8 @@ impl Default for tactile_pipeline_options {
     fn default() -> Self {
         tactile_pipeline_options {
             struct_size: std::mem::size_of::<Self>() as u32,
-            mode: TACTILE_MODE_COMPAT,
-            representation: TACTILE_REPRESENTATION_HHD,
+            mode: TACTILE_MODE_FROM_MODEL,
+            representation: TACTILE_REPRESENTATION_FROM_MODEL,
             image_rows: 320,
             image_cols: 427,
             tac_rows: 80,
@@ -61,15 +86,43 @@ impl Default for tactile_pipeline_options {
     }
 }
 
+/// What a model declares about its pipeline: what the `FROM_MODEL` values
+/// of [`tactile_pipeline_options`] stand for.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Declared {
+    pub(crate) mode: Mode,
+    pub(crate) representation: Representation,
+}
+
+impl Declared {
+    /// Where there is no model: compat, HHD.
+    pub(crate) const NO_MODEL: Declared = Declared {
+        mode: Mode::Compat,
+        representation: Representation::Hhd,
+    };
+
+    /// A loaded model's contract.
+    pub(crate) fn of(contract: &sdk::policy::ModelContract) -> Declared {
+        Declared {
+            mode: contract.preprocessing,
+            representation: contract.representation,
+        }
+    }
+}
+
 impl tactile_pipeline_options {
-    pub(crate) fn to_config(self) -> FfiResult<PipelineConfig> {
+    /// The pipeline these options ask for, the `FROM_MODEL` fields taking
+    /// `declared`'s values.
+    pub(crate) fn to_config(self, declared: Declared) -> FfiResult<PipelineConfig> {
         let invalid = |m: String| Failure::new(tactile_status::TACTILE_ERR_INVALID_ARGUMENT, m);
         let mode = match self.mode {
+            TACTILE_MODE_FROM_MODEL => declared.mode,
             TACTILE_MODE_COMPAT => Mode::Compat,
             TACTILE_MODE_FAST => Mode::Fast,
             m => return Err(invalid(format!("mode {m} is not a TACTILE_MODE_*"))),
         };
         let representation = match self.representation {
+            TACTILE_REPRESENTATION_FROM_MODEL => declared.representation,
             TACTILE_REPRESENTATION_HHD => Representation::Hhd,
             TACTILE_REPRESENTATION_SF => Representation::ShearField,
             TACTILE_REPRESENTATION_TAC => Representation::Tactile {
@@ -137,8 +190,9 @@ pub struct tactile_pipeline {
     right: RgbImage,
 }
 
-/// Fills `options` with the defaults (compat, HHD, 320x427, parallel) and
-/// its `struct_size`. Thread safety: any thread.
+/// Fills `options` with the defaults (mode and representation as the
+/// model declares, compat and HHD without one; 320x427, parallel) and its
+/// `struct_size`. Thread safety: any thread.
 ///
 /// # Safety
 /// `options` must be valid for writing one `tactile_pipeline_options`.
@@ -153,7 +207,8 @@ pub unsafe extern "C" fn tactile_pipeline_options_default(
     })
 }
 
-/// Builds a pipeline and all its buffers. On success `*out` is a new handle
+/// Builds a pipeline and all its buffers; `FROM_MODEL` (there is no model
+/// here) means compat and HHD. On success `*out` is a new handle
 /// for `tactile_pipeline_free`; on failure `*out` is set to NULL.
 /// Thread safety: any thread.
 ///
@@ -171,7 +226,7 @@ pub unsafe extern "C" fn tactile_pipeline_new(
         *out = std::ptr::null_mut();
         // SAFETY: a size-prefixed options struct, as documented.
         let opts = unsafe { options_or_default(options) }?;
-        let config = opts.to_config()?;
+        let config = opts.to_config(Declared::NO_MODEL)?;
         let pipeline = Pipeline::new(config)?;
         let (rows, cols) = (config.image_rows, config.image_cols);
         *out = handle::register(

@@ -4,12 +4,13 @@
 use std::collections::HashMap;
 use std::ffi::{CString, c_char};
 
+use sdk::perception::PipelineConfig;
 use sdk::perception::Tensor;
-use sdk::policy::{OnnxOptions, OnnxPolicy, Policy};
+use sdk::policy::{OnnxOptions, OnnxPolicy, Policy, pipeline_for_model, read_metadata_props};
 
 use crate::args::{options, out, slice, slice_mut, string};
 use crate::handle::{self, Kind};
-use crate::pipeline::{options_or_default, tactile_pipeline_options};
+use crate::pipeline::{Declared, options_or_default, tactile_pipeline_options};
 use crate::status::{Failure, FfiResult, guard, tactile_status};
 
 /// How to run a model. Initialise with `tactile_policy_options_default`.
@@ -75,11 +76,15 @@ pub unsafe extern "C" fn tactile_policy_options_default(
 }
 
 /// Loads the ONNX model at `path` and checks it against the contract and
-/// against a pipeline built with `pipeline` (NULL: the default pipeline);
-/// warms it up. On failure `*out` is NULL and the last error names the
-/// offending field (`TACTILE_ERR_MODEL`), or says where the runtime was
-/// looked for (`TACTILE_ERR_RUNTIME`). `options` may be NULL (defaults).
-/// Thread safety: any thread.
+/// against a pipeline built with `pipeline` (NULL: the defaults), whose
+/// `TACTILE_MODE_FROM_MODEL` / `TACTILE_REPRESENTATION_FROM_MODEL` (the
+/// defaults) take the model's own `tactile.preprocessing` /
+/// `tactile.representation`; warms it up. Ask for the pipeline the model
+/// runs with through `tactile_policy_metadata`. On failure `*out` is NULL
+/// and the last error names the offending field (`TACTILE_ERR_MODEL`: an
+/// explicit mode or representation the model was not trained for is one),
+/// or says where the runtime was looked for (`TACTILE_ERR_RUNTIME`).
+/// `options` may be NULL (defaults). Thread safety: any thread.
 ///
 /// # Safety
 /// `path` must be a NUL-terminated string; `pipeline` and `options` NULL
@@ -98,7 +103,21 @@ pub unsafe extern "C" fn tactile_policy_load(
         // SAFETY: NUL-terminated as documented.
         let path = unsafe { string(path, "path") }?;
         // SAFETY: NULL or a size-prefixed options struct.
-        let config = unsafe { options_or_default(pipeline) }?.to_config()?;
+        let pipeline = unsafe { options_or_default(pipeline) }?;
+        let bytes = std::fs::read(path).map_err(|error| sdk::Error::Io {
+            path: path.into(),
+            error,
+        })?;
+        // What the model declares; a file that is not ONNX or lacks the
+        // properties declares nothing, and the load below says why.
+        let declared = pipeline_for_model(
+            &read_metadata_props(&bytes).unwrap_or_default(),
+            PipelineConfig::default(),
+        );
+        let config = pipeline.to_config(Declared {
+            mode: declared.mode,
+            representation: declared.representation,
+        })?;
         let opts = if options.is_null() {
             tactile_policy_options::default()
         } else {
@@ -115,7 +134,7 @@ pub unsafe extern "C" fn tactile_policy_load(
             library,
             intra_threads: opts.intra_threads as usize,
         };
-        let policy = OnnxPolicy::load(path, &config, &onnx)?;
+        let policy = OnnxPolicy::from_bytes(path, &bytes, &config, &onnx)?;
         *out_policy = handle::register(Kind::Policy, tactile_policy::new(policy));
         Ok(())
     })

@@ -2,7 +2,7 @@
  * reference pairs, the policy and the controller in step form, and
  * misuse (NULL pointers, short buffers, freed handles, two threads).
  * Built -std=c99 -Wall -Wextra -Werror -pedantic, run under ASan+UBSan.
- * Usage: test_capi FIXTURE_DIR */
+ * Usage: test_capi FIXTURE_DIR MODELS_DIR (the shipped models, models/) */
 #define _POSIX_C_SOURCE 200809L
 #include <math.h>
 #include <pthread.h>
@@ -14,6 +14,7 @@
 
 static int failures = 0;
 static const char *fixtures = NULL;
+static const char *models = NULL;
 
 #define CHECK(cond)                                                                   \
     do {                                                                              \
@@ -257,6 +258,99 @@ static void test_policy(void) {
     free(tensor), free(want);
 }
 
+static int metadata_is(tactile_policy *policy, const char *key, const char *want) {
+    const char *value = NULL;
+    return tactile_policy_metadata(policy, key, &value) == TACTILE_OK && value && strcmp(value, want) == 0;
+}
+
+/* The shipped model, trained on the fast preprocessing, loads as a newcomer
+ * would: with NULL or default pipeline options the pipeline is the one the
+ * model declares; only an explicit other choice is refused. */
+static void test_shipped_model_pipeline(void) {
+    char path[1024];
+    tactile_policy *policy = NULL;
+    tactile_pipeline_options pipeline;
+    tactile_controller_options copts;
+    tactile_controller *c = NULL;
+    tactile_pipeline *p = NULL;
+    uint32_t shape[3];
+    float rest[8 * GRID], velocity[3];
+    snprintf(path, sizeof path, "%s/hhd-sfe-pt.onnx", models);
+    /* The defaults say "as the model declares", and are value 0. */
+    CHECK_OK(tactile_pipeline_options_default(&pipeline));
+    CHECK(pipeline.mode == TACTILE_MODE_FROM_MODEL && TACTILE_MODE_FROM_MODEL == 0);
+    CHECK(pipeline.representation == TACTILE_REPRESENTATION_FROM_MODEL && TACTILE_REPRESENTATION_FROM_MODEL == 0);
+    CHECK(TACTILE_MODE_FAST == 1 && TACTILE_MODE_COMPAT == 2);  /* 0.1's fast keeps its value */
+    CHECK(TACTILE_REPRESENTATION_SF == 1 && TACTILE_REPRESENTATION_TAC == 2 && TACTILE_REPRESENTATION_HHD == 3);
+    /* NULL options. */
+    CHECK_OK(tactile_policy_load(path, NULL, NULL, &policy));
+    CHECK(policy != NULL);
+    CHECK(metadata_is(policy, "tactile.preprocessing", "fast"));
+    CHECK(metadata_is(policy, "tactile.representation", "hhd"));
+    CHECK_OK(tactile_policy_input_shape(policy, shape));
+    CHECK(shape[0] == 8 && shape[1] == 13 && shape[2] == 18);
+    /* Nobody pushing: training removed the rest bias, so zero to rounding. */
+    memset(rest, 0, sizeof rest);
+    CHECK_OK(tactile_policy_infer(policy, rest, 8 * GRID, velocity));
+    CHECK(fabsf(velocity[0]) < 1e-4f && fabsf(velocity[1]) < 1e-4f && fabsf(velocity[2]) < 1e-4f);
+    tactile_policy_free(policy);
+    policy = NULL;
+    /* Default options, and the model's own values asked for explicitly. */
+    CHECK_OK(tactile_policy_load(path, &pipeline, NULL, &policy));
+    CHECK(metadata_is(policy, "tactile.preprocessing", "fast"));
+    tactile_policy_free(policy);
+    policy = NULL;
+    pipeline.mode = TACTILE_MODE_FAST;
+    pipeline.representation = TACTILE_REPRESENTATION_HHD;
+    CHECK_OK(tactile_policy_load(path, &pipeline, NULL, &policy));
+    /* A controller with default options runs the policy's pipeline too. */
+    CHECK_OK(tactile_controller_options_default(&copts));
+    CHECK(copts.pipeline.mode == TACTILE_MODE_FROM_MODEL);
+    CHECK_OK(tactile_controller_new(&copts, policy, &c));
+    tactile_controller_free(c);
+    c = NULL;
+    /* Explicitly compat, or the shear field: refused, naming the field. */
+    CHECK_OK(tactile_pipeline_options_default(&pipeline));
+    pipeline.mode = TACTILE_MODE_COMPAT;
+    policy = (tactile_policy *)&pipeline; /* must be overwritten with NULL */
+    CHECK(tactile_policy_load(path, &pipeline, NULL, &policy) == TACTILE_ERR_MODEL);
+    CHECK(strstr(tactile_last_error(), "tactile.preprocessing") != NULL);
+    CHECK(strstr(tactile_last_error(), "trained on \"fast\" preprocessing but the pipeline runs \"compat\"") != NULL);
+    CHECK(policy == NULL);
+    CHECK_OK(tactile_pipeline_options_default(&pipeline));
+    pipeline.representation = TACTILE_REPRESENTATION_SF;
+    CHECK(tactile_policy_load(path, &pipeline, NULL, &policy) == TACTILE_ERR_MODEL);
+    CHECK(strstr(tactile_last_error(), "tactile.representation") != NULL);
+    /* A controller asked for compat around the fast policy is refused. */
+    CHECK_OK(tactile_policy_load(path, NULL, NULL, &policy));
+    copts.pipeline.mode = TACTILE_MODE_COMPAT;
+    CHECK(tactile_controller_new(&copts, policy, &c) == TACTILE_ERR_MODEL);
+    CHECK(strstr(tactile_last_error(), "preprocessing") != NULL);
+    CHECK(c == NULL);
+    /* The run form: the policy's mode by default, another one refused. */
+    {
+        tactile_sim_options sim;
+        tactile_sim_report report;
+        CHECK_OK(tactile_policy_load(path, NULL, NULL, &policy));
+        CHECK_OK(tactile_sim_options_default(&sim));
+        CHECK(sim.mode == TACTILE_MODE_FROM_MODEL);
+        sim.profile = "gantry3d";
+        sim.seconds = 0.5;
+        CHECK_OK(tactile_sim_run(&sim, policy, &report));
+        CHECK(report.ticks == 10);
+        sim.mode = TACTILE_MODE_COMPAT;
+        CHECK(tactile_sim_run(&sim, policy, &report) == TACTILE_ERR_MODEL);
+        CHECK(strstr(tactile_last_error(), "tactile.preprocessing") != NULL);
+        tactile_policy_free(policy);
+    }
+    /* Without a model, FROM_MODEL is compat and HHD: the reference tensors. */
+    CHECK_OK(tactile_pipeline_options_default(&pipeline));
+    CHECK_OK(tactile_pipeline_new(&pipeline, &p));
+    CHECK_OK(tactile_pipeline_tensor_shape(p, shape));
+    CHECK(shape[0] == 8 && shape[1] == 13 && shape[2] == 18);
+    tactile_pipeline_free(p);
+}
+
 /* The controller in step form: the host owns the loop and the robot. */
 struct feeder {
     tactile_controller *controller;
@@ -424,16 +518,18 @@ static void test_record_replay(void) {
 }
 
 int main(int argc, char **argv) {
-    if (argc != 2) {
-        fprintf(stderr, "usage: %s FIXTURE_DIR\n", argv[0]);
+    if (argc != 3) {
+        fprintf(stderr, "usage: %s FIXTURE_DIR MODELS_DIR\n", argv[0]);
         return 2;
     }
     fixtures = argv[1];
+    models = argv[2];
     test_version();
     test_pipeline_reference();
     test_misuse();
     test_threads();
     test_policy();
+    test_shipped_model_pipeline();
     test_controller_step();
     test_synthetic_and_sim();
     test_record_replay();

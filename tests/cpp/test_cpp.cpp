@@ -140,11 +140,12 @@ void test_synthetic_threads() {
 /// The shipped policy, where the installed package says the models are.
 void test_installed_model() {
     const std::string path = std::string(TACTILE_TEST_MODELS_DIR) + "/hhd-sfe-pt.onnx";
-    // It was trained on the fast preprocessing: a compat pipeline refuses it.
-    CHECK(status_of([&] { tactile::Policy::load(path); }) == TACTILE_ERR_MODEL);
-    auto fast = tactile::pipeline_defaults();
-    fast.mode = TACTILE_MODE_FAST;
-    auto policy = tactile::Policy::load(path, fast);
+    // It was trained on the fast preprocessing: the default pipeline is the
+    // model's own, and an explicitly compat one refuses it.
+    auto compat = tactile::pipeline_defaults();
+    compat.mode = TACTILE_MODE_COMPAT;
+    CHECK(status_of([&] { tactile::Policy::load(path, compat); }) == TACTILE_ERR_MODEL);
+    auto policy = tactile::Policy::load(path);
     CHECK(policy.metadata("tactile.representation") == "hhd");
     CHECK(policy.metadata("tactile.preprocessing") == "fast");
     auto shape = policy.input_shape();
