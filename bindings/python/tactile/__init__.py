@@ -2,8 +2,9 @@
 tensors and policy velocities, and the compliance controller that turns
 them into robot commands, over the library's C ABI (ctypes).
 
-The shared library is found at first use: a copy bundled in tactile/lib/,
-then $TACTILE_LIBRARY, then the system's loader.
+The shared library is found at first use: $TACTILE_LIBRARY, then a copy
+bundled in tactile/lib/ (a wheel), then the system's loader. ONNX Runtime
+is $ORT_DYLIB_PATH, else the installed `onnxruntime` package's library.
 """
 
 from . import _native
@@ -29,6 +30,13 @@ from ._native import LibraryNotFoundError
 from .perception import Camera, FrameInfo, Pipeline, Synthetic
 from .policy import Policy
 from .record import Recorder, Replay
+
+
+def models_dir():
+    """The folder of the shipped policy models (hhd-sfe-pt.onnx, trained
+    for the fast preprocessing, and linear-sf.onnx, each with its card
+    .json): bundled in a wheel, or the checkout's models/."""
+    return _native.models_dir()
 
 
 def version():
@@ -67,6 +75,7 @@ __all__ = [
     "Synthetic",
     "TactileError",
     "UnsynchronisedError",
+    "models_dir",
     "robot_profile",
     "sim_run",
     "version",

@@ -7,6 +7,7 @@ Nothing here is public: the classes in the other modules are the API.
 
 import ctypes
 import ctypes.util
+import importlib.util
 import os
 import pathlib
 import threading
@@ -16,11 +17,19 @@ import threading
 ABI_MAJOR = 0
 
 LIBRARY_ENV = "TACTILE_LIBRARY"
-BUNDLED_DIR = pathlib.Path(__file__).resolve().parent / "lib"
+ORT_ENV = "ORT_DYLIB_PATH"
+PACKAGE_DIR = pathlib.Path(__file__).resolve().parent
+BUNDLED_DIR = PACKAGE_DIR / "lib"
+# The shipped models in a wheel (make wheel), and in a source checkout.
+BUNDLED_MODELS_DIR = PACKAGE_DIR / "models"
+CHECKOUT_MODELS_DIR = PACKAGE_DIR.parents[2] / "models"
 
 # Constants of the header (TACTILE_*), by the names this package uses.
-MODES = {"compat": 0, "fast": 1}
-REPRESENTATIONS = {"hhd": 0, "sf": 1, "tac": 2}
+# FROM_MODEL (0, the library's default) is None in the Python API.
+MODE_FROM_MODEL = 0
+MODES = {"compat": 2, "fast": 1}
+REPRESENTATION_FROM_MODEL = 0
+REPRESENTATIONS = {"hhd": 3, "sf": 1, "tac": 2}
 SIDES = {"left": 0, "right": 1}
 COMMAND_KINDS = {0: "none", 1: "velocity", 2: "delta_pose", 3: "stop"}
 HOLDS = {0: "none", 1: "stale", 2: "fault", 3: "stopped"}
@@ -269,19 +278,55 @@ def candidates(environ=os.environ, bundled_dir=BUNDLED_DIR):
     """Where the library is looked for, in order: (where, path), with path
     None where that place has nothing to offer.
 
-    A copy bundled in the package wins (it is the one the package was
-    built with), then TACTILE_LIBRARY, then the system's loader.
+    TACTILE_LIBRARY wins when set (an explicit choice), then a copy
+    bundled in the package (the one a wheel was built with), then the
+    system's loader.
     """
     bundled = sorted(
         bundled_dir.glob("libtactile.so*"),
         key=lambda p: (p.name != f"libtactile.so.{ABI_MAJOR}", p.name),
     )
     return [
-        (f"bundled copy {bundled_dir}/libtactile.so*", str(bundled[0]) if bundled else None),
         (f"${LIBRARY_ENV}", environ.get(LIBRARY_ENV) or None),
+        (f"bundled copy {bundled_dir}/libtactile.so*", str(bundled[0]) if bundled else None),
         ("ctypes.util.find_library('tactile')", ctypes.util.find_library("tactile")),
         ("the system loader", f"libtactile.so.{ABI_MAJOR}"),
     ]
+
+
+def onnxruntime_library(environ=os.environ):
+    """The ONNX Runtime library to hand to libtactile, or None to let the
+    library look itself ($ORT_DYLIB_PATH, then a checkout's .deps/).
+
+    None when ORT_DYLIB_PATH is set (an explicit choice wins); else the
+    libonnxruntime.so.* inside an installed `onnxruntime` package (a
+    dependency of the wheel), found without importing it.
+    """
+    if environ.get(ORT_ENV):
+        return None
+    try:
+        spec = importlib.util.find_spec("onnxruntime")
+    except (ImportError, ValueError):
+        return None
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    for package in spec.submodule_search_locations:
+        found = sorted(p for p in (pathlib.Path(package) / "capi").glob("libonnxruntime.so*") if p.is_file())
+        if found:
+            return str(found[0])
+    return None
+
+
+def models_dir():
+    """The folder of the shipped models: bundled in the package (a wheel),
+    else the checkout's models/ (the package imported from its source tree)."""
+    for folder in (BUNDLED_MODELS_DIR, CHECKOUT_MODELS_DIR):
+        if (folder / "hhd-sfe-pt.onnx").is_file():
+            return folder
+    raise FileNotFoundError(
+        f"no shipped models: neither {BUNDLED_MODELS_DIR} (a wheel from `make wheel`) "
+        f"nor {CHECKOUT_MODELS_DIR} (a source checkout) holds hhd-sfe-pt.onnx"
+    )
 
 
 def load(environ=os.environ, bundled_dir=BUNDLED_DIR):

@@ -3,6 +3,7 @@ feeds frame pairs and robot states and sends the shaped commands), and the
 closed loop run in simulation."""
 
 import ctypes
+import os
 import threading
 from dataclasses import dataclass
 
@@ -68,7 +69,7 @@ class Controller(Owned):
     missing fields keep a Panda-like default). `shaping`: overrides of the
     velocity shaping (deadband_mps, max_speed, max_accel, max_jerk,
     stale_after_s, wall_margin_m). `mode`/`representation` default to the
-    policy's. feed()/tare() (perception) and step()/stop()/resume()
+    policy's (the pipeline its model declares); given, they must match it. feed()/tare() (perception) and step()/stop()/resume()
     (commands) may run on two threads at once.
     """
 
@@ -161,14 +162,23 @@ class Controller(Owned):
 
 
 def sim_run(profile="panda", seconds=2.0, push=(3.0, 0.0, 0.0), goal=None, seed=1, stale_sensor_at_s=None,
-            mode="compat", policy=None):
+            mode=None, policy=None):
     """A closed-loop run in simulation: synthetic sensors on a simulated
     robot, the real perception, `policy` (borrowed; None: the reference
     policy v = F / B) and the controller. The operator pushes with `push`
     (tool frame, N) or, given `goal` (base frame, m), guides there.
-    `stale_sensor_at_s` stops the sensors then. Returns the report as a
-    dict; `stopped_within_ms` is None when no fault stopped the robot."""
+    `stale_sensor_at_s` stops the sensors then. `mode`: the policy's by
+    default (compat for the reference policy); with a policy, another one
+    is a ModelError. Returns the report as a dict; `stopped_within_ms` is
+    None when no fault stopped the robot."""
     lib = _native.lib()
+    if policy is None:
+        # The reference policy is an ONNX model too, and the run options
+        # carry no library path: the library reads ORT_DYLIB_PATH, so point
+        # it at the installed onnxruntime's (only when it is not set).
+        onnxruntime = _native.onnxruntime_library()
+        if onnxruntime is not None:
+            os.environ.setdefault(_native.ORT_ENV, onnxruntime)
     options = _native.SimOptions()
     check(lib.tactile_sim_options_default(ctypes.byref(options)))
     profile_name = profile.encode()  # kept alive for the call
@@ -180,7 +190,8 @@ def sim_run(profile="panda", seconds=2.0, push=(3.0, 0.0, 0.0), goal=None, seed=
         options.goal = vector(goal, 3, "goal")
     options.seed = seed
     options.stale_sensor_at_s = -1.0 if stale_sensor_at_s is None else stale_sensor_at_s
-    options.mode = choice("mode", mode, _native.MODES)
+    if mode is not None:
+        options.mode = choice("mode", mode, _native.MODES)
     report = _native.SimReport()
     if policy is None:
         check(lib.tactile_sim_run(ctypes.byref(options), None, ctypes.byref(report)))

@@ -12,13 +12,17 @@ from ._common import Owned, choice, image_pointer, output
 from .errors import check
 
 
-def pipeline_options(mode="compat", representation="hhd", rows=320, cols=427, tac_rows=80, tac_cols=107,
+def pipeline_options(mode=None, representation=None, rows=320, cols=427, tac_rows=80, tac_cols=107,
                      parallel=True):
-    """A tactile_pipeline_options: the library's defaults, then these fields."""
+    """A tactile_pipeline_options: the library's defaults, then these
+    fields. A mode or representation of None stays the library's default,
+    "as the model declares" (compat / HHD where there is no model)."""
     options = _native.PipelineOptions()
     check(_native.lib().tactile_pipeline_options_default(ctypes.byref(options)))
-    options.mode = choice("mode", mode, _native.MODES)
-    options.representation = choice("representation", representation, _native.REPRESENTATIONS)
+    if mode is not None:
+        options.mode = choice("mode", mode, _native.MODES)
+    if representation is not None:
+        options.representation = choice("representation", representation, _native.REPRESENTATIONS)
     options.image_rows, options.image_cols = rows, cols
     options.tac_rows, options.tac_cols = tac_rows, tac_cols
     options.parallel = int(bool(parallel))
@@ -28,11 +32,19 @@ def pipeline_options(mode="compat", representation="hhd", rows=320, cols=427, ta
 class Pipeline(Owned):
     """Two GelSlim images (left, right) against their base images, to the
     tensor a policy takes: HHD [8, 13, 18], SF [4, 13, 18] or TAC
-    [6, tac_rows, tac_cols]. One call at a time (calls from several
+    [6, tac_rows, tac_cols]. On its own it defaults to compat and HHD;
+    Pipeline.for_policy(policy) makes the one a loaded policy takes. One call at a time (calls from several
     threads are serialised); use one Pipeline per thread for parallelism.
     """
 
     _free_function = "tactile_pipeline_free"
+
+    @classmethod
+    def for_policy(cls, policy, rows=320, cols=427, parallel=True):
+        """The pipeline a Policy takes: its preprocessing and representation
+        (and a TAC model's grid), for images of rows x cols."""
+        tac_rows, tac_cols = policy.input_shape[1:] if policy.representation == "tac" else (80, 107)
+        return cls(policy.mode, policy.representation, rows, cols, tac_rows, tac_cols, parallel)
 
     def __init__(self, mode="compat", representation="hhd", rows=320, cols=427, tac_rows=80, tac_cols=107,
                  parallel=True):

@@ -25,17 +25,26 @@ class Policy(Owned):
         with self._lock:
             check(_native.lib().tactile_policy_input_shape(self._live(), shape))
         self.input_shape = tuple(shape)
+        # The pipeline it runs with ("fast"/"compat", "hhd"/"sf"/"tac"), as its contract says.
+        self.mode = self.metadata("tactile.preprocessing")
+        self.representation = self.metadata("tactile.representation")
 
     @classmethod
-    def load(cls, path, mode="compat", representation="hhd", rows=320, cols=427, tac_rows=80, tac_cols=107,
+    def load(cls, path, mode=None, representation=None, rows=320, cols=427, tac_rows=80, tac_cols=107,
              intra_threads=1, onnxruntime=None):
-        """Loads the model at `path` and checks it fits a pipeline of these
-        settings (ModelError names the field that does not). `onnxruntime`:
-        the ONNX Runtime library's path, else $ORT_DYLIB_PATH or the setup folder."""
+        """Loads the model at `path` and checks it against the contract.
+        `mode` ("compat", "fast") and `representation` ("hhd", "sf", "tac")
+        default to what the model declares; given, they must be what it
+        was trained for (else ModelError, naming the field). `onnxruntime`:
+        the ONNX Runtime library's path; by default $ORT_DYLIB_PATH, else
+        the one inside the installed `onnxruntime` package, else the
+        library's own search (a checkout's .deps/)."""
         pipeline = pipeline_options(mode, representation, rows, cols, tac_rows, tac_cols)
         options = _native.PolicyOptions()
         check(_native.lib().tactile_policy_options_default(ctypes.byref(options)))
         options.intra_threads = intra_threads
+        if onnxruntime is None:
+            onnxruntime = _native.onnxruntime_library()
         if onnxruntime is not None:
             options.library_path = os.fsencode(onnxruntime)
         handle = _native.policy_p()

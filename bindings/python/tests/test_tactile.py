@@ -9,6 +9,7 @@ Run: TACTILE_LIBRARY=out/lib/libtactile.so .venv/bin/python -m pytest -q binding
 import ctypes
 import ctypes.util
 import gc
+import importlib.util
 import os
 import re
 import subprocess
@@ -68,6 +69,11 @@ def test_constants_match_the_abi_layout(repo):
         assert constants[f"TACTILE_MODE_{name.upper()}"] == value
     for name, value in _native.REPRESENTATIONS.items():
         assert constants[f"TACTILE_REPRESENTATION_{name.upper()}"] == value
+    assert constants["TACTILE_MODE_FROM_MODEL"] == _native.MODE_FROM_MODEL == 0
+    assert constants["TACTILE_REPRESENTATION_FROM_MODEL"] == _native.REPRESENTATION_FROM_MODEL == 0
+    # The library's defaults are "as the model declares".
+    assert tactile.perception.pipeline_options().mode == _native.MODE_FROM_MODEL
+    assert tactile.perception.pipeline_options().representation == _native.REPRESENTATION_FROM_MODEL
     for name, value in _native.SIDES.items():
         assert constants[f"TACTILE_SIDE_{name.upper()}"] == value
     for value, name in _native.COMMAND_KINDS.items():
@@ -105,7 +111,7 @@ def test_library_search_order_and_error_say_where_it_looked(repo, tmp_path):
     if ctypes.util.find_library("tactile"):
         pytest.skip("a libtactile is installed system-wide, so the search cannot fail")
     places = [where for where, _ in _native.candidates({"TACTILE_LIBRARY": "/x.so"}, tmp_path)]
-    assert places[0].startswith("bundled copy") and places[1] == "$TACTILE_LIBRARY"
+    assert places[0] == "$TACTILE_LIBRARY" and places[1].startswith("bundled copy")
     # A fresh interpreter: in this one the loader already knows libtactile.so.0 by its SONAME.
     env = {"PATH": os.environ.get("PATH", ""), "PYTHONPATH": str(repo / "bindings" / "python"),
            "TACTILE_LIBRARY": "/nonexistent/libtactile.so"}
@@ -118,12 +124,75 @@ def test_library_search_order_and_error_say_where_it_looked(repo, tmp_path):
     assert "libtactile.so.0" in message and "Set TACTILE_LIBRARY" in message
 
 
-def test_a_bundled_copy_wins_over_the_environment(tmp_path):
+def test_the_environment_wins_over_a_bundled_copy_which_wins_over_the_system(tmp_path):
     real = os.path.realpath(os.environ.get("TACTILE_LIBRARY") or _native.lib()._name)
     (tmp_path / "libtactile.so.0").symlink_to(real)
-    library = _native.load({"TACTILE_LIBRARY": "/nonexistent/libtactile.so"}, tmp_path)
-    assert library._name == str(tmp_path / "libtactile.so.0")
+    (tmp_path / "libtactile.so").symlink_to(real)
+    library = _native.load({}, tmp_path)
+    assert library._name == str(tmp_path / "libtactile.so.0")  # the SONAME first
     assert library.tactile_version().decode() == tactile.version()
+    chosen = tmp_path / "chosen" / "libtactile.so"
+    chosen.parent.mkdir()
+    chosen.symlink_to(real)
+    assert _native.load({"TACTILE_LIBRARY": str(chosen)}, tmp_path)._name == str(chosen)
+
+
+def fake_onnxruntime(root, library):
+    """An importable `onnxruntime` package under `root` whose capi/ holds
+    `library` as libonnxruntime.so.1.31.1, as the real wheel lays it out."""
+    capi = root / "onnxruntime" / "capi"
+    capi.mkdir(parents=True)
+    (root / "onnxruntime" / "__init__.py").write_text("raise ImportError('only looked at, never imported')\n")
+    target = capi / "libonnxruntime.so.1.31.1"
+    if library is None:
+        target.write_bytes(b"not a library")
+    else:
+        target.symlink_to(library)
+    return target
+
+
+def test_onnxruntime_is_found_in_the_installed_package_unless_the_environment_says(tmp_path, monkeypatch):
+    target = fake_onnxruntime(tmp_path, None)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert _native.onnxruntime_library({}) == str(target)
+    assert _native.onnxruntime_library({"ORT_DYLIB_PATH": "/mine/libonnxruntime.so"}) is None
+    monkeypatch.setattr(sys, "path", [p for p in sys.path if p != str(tmp_path)])
+    if importlib.util.find_spec("onnxruntime") is None:
+        assert _native.onnxruntime_library({}) is None
+
+
+def test_a_policy_loads_with_the_onnxruntime_package_library(repo, fixtures, tmp_path):
+    """In fresh interpreters (ONNX Runtime is loaded once per process): the
+    package's library is the one handed to libtactile."""
+    real = os.environ.get("ORT_DYLIB_PATH") or str(repo / ".deps" / "onnxruntime" / "lib" / "libonnxruntime.so")
+    good, bad = tmp_path / "good", tmp_path / "bad"
+    fake_onnxruntime(good, os.path.realpath(real))
+    broken = fake_onnxruntime(bad, None)
+    env = {k: v for k, v in os.environ.items() if k != "ORT_DYLIB_PATH"}
+    script = ("import sys, tactile\n"
+              "policy = tactile.Policy.load(sys.argv[1])\n"
+              "maps = open('/proc/self/maps').read()\n"
+              "print(sorted({l.split()[-1] for l in maps.splitlines() if 'libonnxruntime' in l}))\n")
+    for root in (good, bad):
+        env["PYTHONPATH"] = os.pathsep.join([str(root), str(repo / "bindings" / "python")])
+        run = subprocess.run([sys.executable, "-c", script, str(fixtures.model)], env=env,
+                             capture_output=True, text=True, timeout=120)
+        if root is good:
+            assert run.returncode == 0, run.stderr
+            assert run.stdout.strip() == repr([os.path.realpath(real)])
+        else:
+            assert run.returncode != 0
+            assert "OnnxRuntimeError" in run.stderr and str(broken) in run.stderr
+
+
+def test_models_dir_is_the_checkout_models_from_the_source_tree(repo):
+    assert tactile.models_dir() == repo / "models"
+    assert (tactile.models_dir() / "hhd-sfe-pt.json").is_file()
+
+
+def test_the_package_version_is_the_library_version(repo):
+    pyproject = (repo / "bindings" / "python" / "pyproject.toml").read_text()
+    assert re.search(r'^version = "(.*)"$', pyproject, re.M)[1] == tactile.version()
 
 
 # --- the pipeline ------------------------------------------------------------------------------
@@ -346,6 +415,43 @@ def test_a_model_that_breaks_the_contract_for_a_fast_pipeline_is_a_model_error(f
         tactile.Policy.load("/nonexistent.onnx")
 
 
+def test_the_shipped_model_loads_with_its_own_pipeline_by_default():
+    path = tactile.models_dir() / "hhd-sfe-pt.onnx"
+    with tactile.Policy.load(path) as policy:
+        assert (policy.mode, policy.representation, policy.input_shape) == ("fast", "hhd", HHD)
+        assert policy.metadata("tactile.preprocessing") == "fast"
+        # Nobody pushing: training removed the rest bias.
+        assert np.abs(policy.infer(np.zeros(HHD, np.float32))).max() < 1e-4
+        with tactile.Pipeline.for_policy(policy) as pipeline:
+            assert (pipeline.mode, pipeline.representation, pipeline.tensor_shape) == ("fast", "hhd", HHD)
+        # The run form takes the policy's mode by default; another one is refused.
+        assert tactile.sim_run("gantry3d", seconds=0.5, policy=policy)["ticks"] == 10
+        with pytest.raises(tactile.ModelError, match="tactile.preprocessing"):
+            tactile.sim_run("gantry3d", seconds=0.5, policy=policy, mode="compat")
+    with tactile.Policy.load(path, mode="fast", representation="hhd") as policy:
+        assert policy.mode == "fast"
+    with pytest.raises(tactile.ModelError, match="tactile.preprocessing") as error:
+        tactile.Policy.load(path, mode="compat")
+    assert 'trained on "fast" preprocessing but the pipeline runs "compat"' in str(error.value)
+    with pytest.raises(tactile.ModelError, match="tactile.representation"):
+        tactile.Policy.load(path, representation="sf")
+
+
+def test_a_controller_runs_the_shipped_model_with_its_pipeline():
+    path = tactile.models_dir() / "hhd-sfe-pt.onnx"
+    left, right = tactile.Synthetic("left", seed=1), tactile.Synthetic("right", seed=2)
+    with left, right, tactile.Controller(tactile.Policy.load(path)) as controller:
+        for sensor in (left, right):
+            sensor.set_load(normal=15.0)
+        controller.tare(left.read()[0], right.read()[0])
+        left.set_load(shear_u=1.5, normal=15.0)   # a push along tool x, shared by the fingers
+        right.set_load(shear_u=-1.5, normal=15.0)
+        valid, velocity = controller.feed(left.read()[0], right.read()[0], 1_000_000_000)
+    assert valid and velocity[0] > 0.02 and velocity[0] > 2 * np.abs(velocity[1:]).max()
+    with pytest.raises(tactile.ModelError, match="preprocessing"):
+        tactile.Controller(tactile.Policy.load(path), mode="compat")
+
+
 # --- the controller in step form ---------------------------------------------------------------
 
 
@@ -518,17 +624,21 @@ def test_sim_run_stops_on_a_stale_sensor(fixtures):
 # --- the example -------------------------------------------------------------------------------
 
 
-def test_the_example_runs(repo, fixtures):
+def test_the_example_runs(repo):
+    """The example with the shipped model, its numbers checked by the wheel
+    test's own checker (bindings/python/wheel/check_example.py)."""
+    sys.path.insert(0, str(repo / "bindings" / "python" / "wheel"))
+    try:
+        import check_example
+    finally:
+        sys.path.pop(0)
     path = [str(repo / "bindings" / "python"), *filter(None, [os.environ.get("PYTHONPATH")])]
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(path))
-    run = subprocess.run([sys.executable, str(repo / "examples" / "python" / "pipeline_and_controller.py"),
-                          "--model", str(fixtures.model)],
+    run = subprocess.run([sys.executable, str(repo / "examples" / "python" / "pipeline_and_controller.py")],
                          env=env, capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr
-    assert "HHD tensor (8, 13, 18)" in run.stdout
-    assert "perception valid=True" in run.stdout
-    assert re.search(r"tick +\d+: delta_pose .* hold=none", run.stdout)
-    assert "hold=stale" in run.stdout and "commanded a stop" in run.stdout
+    check_example.check_example(run.stdout)  # raises, saying which number is off
+    assert "import cv2" not in (repo / "examples" / "python" / "pipeline_and_controller.py").read_text()
 
 
 def test_a_python_host_records_and_replays_frames_and_state(tmp_path):
