@@ -12,7 +12,7 @@ CARGO ?= cargo
 VENV_PY := .venv/bin/python
 export ORT_DYLIB_PATH ?= $(CURDIR)/.deps/onnxruntime/lib/libonnxruntime.so
 
-.PHONY: setup demo train train-check test lint bench compare clean lib header check-abi test-c test-cpp test-python install fuzz
+.PHONY: setup demo train train-check test lint bench compare clean lib header check-abi test-c test-cpp test-python install fuzz wheel test-wheel
 
 FUZZ_SECONDS ?= 60
 
@@ -98,6 +98,18 @@ test-c: lib
 # The Python package over ctypes, against the freshly linked library.
 test-python: test-c
 	TACTILE_LIBRARY=$(CURDIR)/out/lib/libtactile.so $(VENV_PY) -m pytest -q bindings/python/tests
+
+# The Python package as a platform wheel carrying libtactile.so (from make
+# lib) and the shipped models: dist/tactile-VERSION-py3-none-PLATFORM.whl.
+# It depends on numpy and onnxruntime, whose ONNX Runtime library it uses.
+wheel: lib
+	bindings/python/wheel/build.sh out/lib dist
+
+# The wheel installed in a fresh venv (out/wheel-venv), the Python example
+# run outside the checkout with no TACTILE_LIBRARY or ORT_DYLIB_PATH, and
+# its numbers checked (bindings/python/wheel/check_example.py).
+test-wheel: wheel
+	bindings/python/wheel/test.sh dist
 
 # Install the library, headers, CMake package, tactile.pc and the shipped
 # models under PREFIX.
