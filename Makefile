@@ -13,7 +13,7 @@ CARGO ?= cargo
 VENV_PY := .venv/bin/python
 export ORT_DYLIB_PATH ?= $(CURDIR)/.deps/onnxruntime/lib/libonnxruntime.so
 
-.PHONY: setup demo train train-check test lint bench compare clean lib header check-abi test-c test-cpp test-python install fuzz docs
+.PHONY: setup demo train train-check test lint bench compare clean lib header check-abi test-c test-cpp test-python install fuzz docs wheel test-wheel
 
 FUZZ_SECONDS ?= 60
 
@@ -93,7 +93,7 @@ test-c: lib
 	$(CC) -std=c99 $(CWARN) $(SAN) -g -Iinclude tests/c/test_capi.c -o out/test_capi \
 		-Lout/lib -ltactile -Wl,-rpath,$(CURDIR)/out/lib -lpthread -lm
 	ASAN_OPTIONS=detect_leaks=1 LSAN_OPTIONS=suppressions=$(CURDIR)/tests/c/lsan.supp:print_suppressions=0 \
-		UBSAN_OPTIONS=print_stacktrace=1 out/test_capi out/c-fixtures
+		UBSAN_OPTIONS=print_stacktrace=1 out/test_capi out/c-fixtures models
 	for std in c99 c11; do $(CC) -std=$$std $(CWARN) -Iinclude -c tests/c/header_only.c -o /dev/null || exit 1; done
 	for std in c++11 c++17; do $(CXX) -std=$$std $(CWARN) -Iinclude -c tests/c/header_only.cpp -o /dev/null || exit 1; done
 	$(CC) -std=c99 $(CWARN) -Iinclude examples/c/pipeline_step.c -o out/pipeline_step \
@@ -103,6 +103,18 @@ test-c: lib
 # The Python package over ctypes, against the freshly linked library.
 test-python: test-c
 	TACTILE_LIBRARY=$(CURDIR)/out/lib/libtactile.so $(VENV_PY) -m pytest -q bindings/python/tests
+
+# The Python package as a platform wheel carrying libtactile.so (from make
+# lib) and the shipped models: dist/tactile-VERSION-py3-none-PLATFORM.whl.
+# It depends on numpy and onnxruntime, whose ONNX Runtime library it uses.
+wheel: lib
+	bindings/python/wheel/build.sh out/lib dist
+
+# The wheel installed in a fresh venv (out/wheel-venv), the Python example
+# run outside the checkout with no TACTILE_LIBRARY or ORT_DYLIB_PATH, and
+# its numbers checked (bindings/python/wheel/check_example.py).
+test-wheel: wheel
+	bindings/python/wheel/test.sh dist
 
 # Install the library, headers, CMake package, tactile.pc and the shipped
 # models under PREFIX.
