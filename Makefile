@@ -55,7 +55,8 @@ test: lint
 	$(CARGO) test -p tactile --no-default-features --quiet
 	$(VENV_PY) bench/python_pipeline.py --check
 	TACTILE_BIN=target/debug/tactile $(VENV_PY) -m pytest -q tests/python
-	$(MAKE) --no-print-directory test-cpp test-python check-abi
+	$(CARGO) run --quiet -p tactile-examples --example closed_loop
+	$(MAKE) --no-print-directory test-cpp test-python test-wheel check-abi docs
 	$(MAKE) --no-print-directory fuzz FUZZ_SECONDS=20
 
 # Coverage-guided fuzzing (cargo fuzz, libFuzzer) of each target in turn:
