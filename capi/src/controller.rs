@@ -747,12 +747,7 @@ pub unsafe extern "C" fn tactile_sim_run(
         } else {
             // SAFETY: a live handle, not used elsewhere during the call.
             let p = unsafe { handle::get(Kind::Policy, policy, "policy") }?;
-            let contract = p.policy.contract();
-            let pipeline = sdk::perception::PipelineConfig {
-                mode: contract.preprocessing,
-                representation: contract.representation,
-                ..Default::default()
-            };
+            let pipeline = p.policy.contract().pipeline(Default::default());
             run(pipeline, profile, &mut p.policy)?
         };
         *report = tactile_sim_report {

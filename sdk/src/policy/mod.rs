@@ -5,17 +5,28 @@
 //! Runtime implementation ([`OnnxPolicy`]) checks the model contract of
 //! DESIGN.md §3 at load ([`ModelContract`]) and refuses a model that does
 //! not fit the pipeline it will be fed by, naming the field.
+//!
+//! [`load`] is the front door: it loads a model and derives the pipeline
+//! its contract needs ([`LoadedPolicy`]); [`find_model`] finds a shipped
+//! model by name, by the one rule of [`ModelDirs`].
 
 mod contract;
+mod load;
 mod model_builder;
+mod models;
 mod onnx;
 pub mod onnx_proto;
 
 pub use contract::{
     INPUT_NAME, ModelContract, ModelMetadata, OUTPUT_NAME, metadata_keys, pipeline_for_model,
 };
+pub use load::{LoadOptions, LoadedPolicy, load, load_bytes};
 pub use model_builder::{
     ModelBuilder, SFE_MLP_HIDDEN, SFE_WIDTH, SfeMlpWeights, mlp_model, sfe_mlp_model,
+};
+pub use models::{
+    DEFAULT_MODEL, LINEAR_BASELINE_MODEL, MODELS_DIR_ENV, ModelDir, ModelDirSource, ModelDirs,
+    find_model,
 };
 pub use onnx::{OnnxOptions, OnnxPolicy, find_onnxruntime, read_metadata_props};
 
