@@ -8,16 +8,18 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use plotters::prelude::*;
 use serde::Serialize;
 use tactile::embodiment::profiles::Profile;
 use tactile::eval::{TrialReport, TrialSpec, goals, run_trial};
 use tactile::perception::PipelineConfig;
 use tactile::policy::{
-    ModelMetadata, OnnxOptions, OnnxPolicy, mlp_model, pipeline_for_model, read_metadata_props,
+    LINEAR_BASELINE_MODEL, LoadOptions, ModelMetadata, OnnxOptions, OnnxPolicy, load_bytes,
+    mlp_model,
 };
 
+use crate::models::resolve;
 use crate::output::print_text;
+use crate::plot::{TableRow, draw_tables, draw_trajectories, register_font};
 
 /// Runs the goal-reaching evaluation of the paper (§4.B) on the simulated
 /// students Panda, 3D gantry, LBR Med and duAro1, three goals each, with
@@ -29,11 +31,12 @@ use crate::output::print_text;
 /// the straight lines and the 15 % tolerance), and tables.svg.
 #[derive(clap::Args)]
 pub struct Args {
-    /// The policy under test (default: the shipped models/hhd-sfe-pt.onnx,
-    /// or $TACTILE_MODEL).
+    /// The policy under test: a file or a shipped model's name (default:
+    /// the shipped hhd-sfe-pt).
     #[arg(long, value_name = "MODEL.onnx")]
     policy: Option<PathBuf>,
-    /// The linear baseline (default: the shipped models/linear-sf.onnx).
+    /// The linear baseline: a file or a shipped model's name (default: the
+    /// shipped linear-sf).
     #[arg(long, value_name = "MODEL.onnx")]
     linear: Option<PathBuf>,
     /// Run the policy only, no baselines.
@@ -53,48 +56,22 @@ pub struct Args {
     out: PathBuf,
 }
 
-/// Where the shipped models live: $TACTILE_MODELS; else the source tree's
-/// `models/` (the CLI runs from a checkout, through `make demo`); else, for
-/// a binary installed beside the library, `PREFIX/share/tactile/models`.
-pub(crate) fn models_dir() -> PathBuf {
-    if let Some(dir) = std::env::var_os("TACTILE_MODELS") {
-        return PathBuf::from(dir);
-    }
-    let cli = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let checkout = cli.parent().unwrap_or(cli).join("models");
-    if checkout.is_dir() {
-        return checkout;
-    }
-    std::env::current_exe()
-        .ok()
-        .and_then(|exe| Some(exe.parent()?.parent()?.join("share/tactile/models")))
-        .filter(|dir| dir.is_dir())
-        .unwrap_or(checkout)
-}
-
-/// The default policy: $TACTILE_MODEL, else `models/hhd-sfe-pt.onnx`.
-pub(crate) fn default_model() -> PathBuf {
-    std::env::var_os("TACTILE_MODEL")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| models_dir().join("hhd-sfe-pt.onnx"))
-}
-
-/// A method under evaluation: a name and a model.
+/// A method under evaluation: a name, a model, and the pipeline it
+/// declares (each trial worker opens its own session on these).
 struct Method {
     name: String,
     bytes: Vec<u8>,
     pipeline: PipelineConfig,
 }
 
+/// The model at `path`, loaded once to check it and derive its pipeline.
 fn method(name: &str, path: &Path) -> Result<Method> {
     let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let meta = read_metadata_props(&bytes)
-        .with_context(|| format!("{} is not a model", path.display()))?;
-    let pipeline = pipeline_for_model(&meta, PipelineConfig::default());
+    let loaded = load_bytes(&path.display().to_string(), &bytes, &LoadOptions::default())?;
     Ok(Method {
         name: name.to_string(),
         bytes,
-        pipeline,
+        pipeline: loaded.pipeline,
     })
 }
 
@@ -146,10 +123,8 @@ pub fn run(args: &Args) -> Result<()> {
     if !(args.seconds.is_finite() && args.seconds > 0.0) {
         bail!("--seconds {} must be positive", args.seconds);
     }
-    let policy_path = args.policy.clone().unwrap_or_else(default_model);
-    let main = method("HHD-SFE-PT", &policy_path).with_context(|| {
-        "the default policy is missing: run `make train` (or pass --policy MODEL.onnx)".to_string()
-    })?;
+    let policy_path = resolve(args.policy.as_deref())?;
+    let main = method("HHD-SFE-PT", &policy_path)?;
     let main_name = if args.policy.is_some() {
         policy_path
             .file_stem()
@@ -163,10 +138,11 @@ pub fn run(args: &Args) -> Result<()> {
     }];
     if !args.no_baselines {
         methods.insert(0, no_move(methods[0].pipeline));
-        let linear = args
-            .linear
-            .clone()
-            .unwrap_or_else(|| models_dir().join("linear-sf.onnx"));
+        let linear = resolve(Some(
+            args.linear
+                .as_deref()
+                .unwrap_or(Path::new(LINEAR_BASELINE_MODEL)),
+        ))?;
         methods.insert(1, method("linear-SF", &linear)?);
     }
     let profiles: Vec<Profile> = STUDENTS
@@ -289,18 +265,30 @@ pub fn run(args: &Args) -> Result<()> {
         args.out.join("report.json"),
         serde_json::to_string_pretty(&report)?,
     )?;
-    let fonts = crate::fields::register_font();
+    let fonts = register_font();
     let main_index = methods.len() - 1;
     for (p, profile) in profiles.iter().enumerate() {
         let ts: Vec<TrialReport> = (0..3).map(|g| at(main_index, p, g).clone()).collect();
-        crate::eval::draw_trajectories(
+        draw_trajectories(
             &args.out.join(format!("trajectories_{}.svg", profile.name)),
             profile,
             &ts,
             fonts,
         )?;
     }
-    draw_tables(&args.out.join("tables.svg"), &rows, fonts)?;
+    let bars: Vec<TableRow> = rows
+        .iter()
+        .map(|r| TableRow {
+            method: r.method.clone(),
+            frechet_mm: r
+                .cells
+                .iter()
+                .map(|c| (c.frechet_mm_mean, c.frechet_mm_std))
+                .collect(),
+            success_pct: r.cells.iter().map(|c| c.success_rate * 100.0).collect(),
+        })
+        .collect();
+    draw_tables(&args.out.join("tables.svg"), &COLUMN, &bars)?;
     print_text(&tables_text(&rows, &args.out))
 }
 
@@ -342,79 +330,4 @@ fn tables_text(rows: &[Row], out: &Path) -> String {
         out.display()
     );
     t
-}
-
-/// Both tables as grouped bars: Fréchet distance (with the spread over
-/// goals) and success rate, per robot and method.
-fn draw_tables(path: &Path, rows: &[Row], fonts: bool) -> Result<()> {
-    let root = SVGBackend::new(path, (1100, 440)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let panels = root.split_evenly((1, 2));
-    let n = rows.len().max(1);
-    let max_f = rows
-        .iter()
-        .flat_map(|r| r.cells.iter().map(|c| c.frechet_mm_mean + c.frechet_mm_std))
-        .fold(1.0f64, f64::max);
-    for (panel, (title, top)) in panels.iter().zip([
-        ("Fréchet distance (mm), lower is better", max_f * 1.1),
-        ("success rate (%)", 105.0),
-    ]) {
-        let mut chart = ChartBuilder::on(panel)
-            .margin(14)
-            .caption(if fonts { title } else { "" }, ("sans-serif", 16))
-            .x_label_area_size(if fonts { 30 } else { 0 })
-            .y_label_area_size(if fonts { 45 } else { 0 })
-            .build_cartesian_2d(0.0..4.0, 0.0..top)?;
-        if fonts {
-            chart
-                .configure_mesh()
-                .disable_x_mesh()
-                .x_labels(4)
-                .x_label_formatter(&|x: &f64| {
-                    COLUMN
-                        .get(x.floor() as usize)
-                        .map_or(String::new(), |s| s.to_string())
-                })
-                .draw()?;
-        }
-        for (m, r) in rows.iter().enumerate() {
-            let colour = crate::eval::COLOURS[m % crate::eval::COLOURS.len()];
-            let width = 0.8 / n as f64;
-            let series = chart.draw_series(r.cells.iter().enumerate().map(|(p, c)| {
-                let x0 = p as f64 + 0.1 + m as f64 * width;
-                let v = if top > 104.0 {
-                    c.success_rate * 100.0
-                } else {
-                    c.frechet_mm_mean
-                };
-                Rectangle::new([(x0, 0.0), (x0 + width * 0.9, v)], colour.filled())
-            }))?;
-            if fonts {
-                series.label(r.method.clone()).legend(move |(x, y)| {
-                    Rectangle::new([(x, y - 5), (x + 10, y + 5)], colour.filled())
-                });
-            }
-            if top < 104.0 {
-                chart.draw_series(r.cells.iter().enumerate().map(|(p, c)| {
-                    let x = p as f64 + 0.1 + (m as f64 + 0.45) * width;
-                    PathElement::new(
-                        vec![
-                            (x, (c.frechet_mm_mean - c.frechet_mm_std).max(0.0)),
-                            (x, c.frechet_mm_mean + c.frechet_mm_std),
-                        ],
-                        BLACK.stroke_width(1),
-                    )
-                }))?;
-            }
-        }
-        if fonts {
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .draw()?;
-        }
-    }
-    root.present()?;
-    Ok(())
 }

@@ -4,15 +4,17 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use plotters::prelude::*;
 use serde::Serialize;
-use tactile::embodiment::profiles::Profile;
 use tactile::eval::{Aggregate, TrialReport, TrialSpec, goals, run_trial};
 use tactile::frame::SensorId;
 use tactile::perception::Mode;
 use tactile::record::{Recorder, RecorderOptions, Recording};
 
+use crate::models::closed_loop_policy;
 use crate::output::{print_json, print_text};
+use crate::parse::sim_profile;
+use crate::perceive::shear;
+use crate::plot::{draw_fields, draw_metrics, draw_trajectories, register_font};
 
 /// The paper's goal-reaching task on a simulated student: the simulated
 /// human guides the object to goal K (0, 1 or 2) of the embodiment, the
@@ -32,9 +34,10 @@ pub struct Args {
     /// Which of the embodiment's three goals.
     #[arg(long, value_parser = clap::value_parser!(u8).range(0..3))]
     goal: u8,
-    /// The policy: a model file, or `reference` for the reference policy
-    /// v = F / B (default: the shipped models/hhd-sfe-pt.onnx, or
-    /// $TACTILE_MODEL).
+    /// The policy: a model file, a shipped model's name, or `reference`
+    /// for the reference policy v = F / B (default: the shipped
+    /// hhd-sfe-pt, found in $TACTILE_MODELS_DIR, PREFIX/share/tactile/models
+    /// or the source tree).
     #[arg(long, value_name = "MODEL.onnx|reference")]
     policy: Option<PathBuf>,
     /// Trials (seeds seed, seed+1, ...).
@@ -68,7 +71,7 @@ struct Report<'a> {
 }
 
 pub fn run(args: &Args) -> Result<()> {
-    let profile = crate::run::sim_profile(&args.embodiment)?;
+    let profile = sim_profile(&args.embodiment)?;
     let name = profile.name;
     if profile.viscous.is_some() {
         bail!(
@@ -79,8 +82,8 @@ pub fn run(args: &Args) -> Result<()> {
         bail!("--trials must be at least 1 and --seconds positive");
     }
     let goal = goals(&profile.workspace)[args.goal as usize];
-    let (mut policy, pipeline, policy_name) =
-        crate::policy::load_closed_loop_policy(args.policy.as_deref(), args.mode, &profile.grasp)?;
+    let loaded = closed_loop_policy(args.policy.as_deref(), args.mode, &profile.grasp)?;
+    let (mut policy, pipeline, policy_name) = (loaded.policy, loaded.pipeline, loaded.name);
     if let Some(dir) = &args.out {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
@@ -113,7 +116,7 @@ pub fn run(args: &Args) -> Result<()> {
             rec.finish()?;
             let traj = serde_json::to_string(&report.trajectory)?;
             std::fs::write(dir.join(format!("trial{k}.json")), traj)?;
-            draw_fields(dir, k, pipeline.mode)
+            draw_peak_fields(dir, k, pipeline.mode)
                 .with_context(|| format!("drawing trial {k}'s fields"))?;
         }
         trials.push(report);
@@ -133,9 +136,19 @@ pub fn run(args: &Args) -> Result<()> {
             dir.join("report.json"),
             serde_json::to_string_pretty(&report)?,
         )?;
-        let fonts = crate::fields::register_font();
+        let fonts = register_font();
         draw_trajectories(&dir.join("trajectories.svg"), &profile, &trials, fonts)?;
-        draw_metrics(&dir.join("metrics.svg"), &report, fonts)?;
+        let title = format!(
+            "{} goal {} — policy {}",
+            report.embodiment, report.goal_index, report.policy
+        );
+        draw_metrics(
+            &dir.join("metrics.svg"),
+            &title,
+            report.trials,
+            &report.aggregate,
+            fonts,
+        )?;
     }
     if args.json {
         return print_json(&report);
@@ -174,7 +187,7 @@ pub fn run(args: &Args) -> Result<()> {
 
 /// The shear field and its HHD at the trial's hardest push, drawn from the
 /// trial's own recording (what the fingers felt when the force peaked).
-fn draw_fields(dir: &Path, trial: usize, mode: Mode) -> Result<()> {
+fn draw_peak_fields(dir: &Path, trial: usize, mode: Mode) -> Result<()> {
     let recording = Recording::open(dir.join(format!("trial{trial}.mcap")))?;
     let peak = recording
         .wrenches
@@ -197,9 +210,9 @@ fn draw_fields(dir: &Path, trial: usize, mode: Mode) -> Result<()> {
     ) else {
         bail!("the trial recorded no pair");
     };
-    let (sf, hhd) = crate::shear::shear(&[(&lb.image, &lc.image), (&rb.image, &rc.image)], mode)?;
-    let fonts = crate::fields::register_font();
-    crate::fields::draw(
+    let (sf, hhd) = shear(&[(&lb.image, &lc.image), (&rb.image, &rc.image)], mode)?;
+    let fonts = register_font();
+    draw_fields(
         &dir.join(format!("trial{trial}_fields.png")),
         [&lc.image, &rc.image],
         &sf,
@@ -210,157 +223,4 @@ fn draw_fields(dir: &Path, trial: usize, mode: Mode) -> Result<()> {
 
 fn norm(v: &[f64; 3]) -> f64 {
     (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
-}
-
-pub(crate) const COLOURS: [RGBColor; 6] = [
-    RGBColor(31, 119, 180),
-    RGBColor(255, 127, 14),
-    RGBColor(44, 160, 44),
-    RGBColor(214, 39, 40),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-];
-
-/// Trajectories against the straight line and the goal tolerance (like the
-/// paper's Fig. 5): top view (x, y) and side view (x, z).
-pub(crate) fn draw_trajectories(
-    path: &Path,
-    profile: &Profile,
-    trials: &[TrialReport],
-    fonts: bool,
-) -> Result<()> {
-    let root = SVGBackend::new(path, (1000, 480)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let panels = root.split_evenly((1, 2));
-    let ws = profile.workspace;
-    let tolerance = tactile::eval::SUCCESS_FRACTION * ws.longest_side();
-    for (panel, (a, b, label)) in panels.iter().zip([
-        (0usize, 1usize, "top view: x, y (m)"),
-        (0, 2, "side view: x, z (m)"),
-    ]) {
-        let pad = |i: usize| 0.05 * (ws.max[i] - ws.min[i]);
-        let mut chart = ChartBuilder::on(panel)
-            .margin(12)
-            .x_label_area_size(if fonts { 30 } else { 0 })
-            .y_label_area_size(if fonts { 50 } else { 0 })
-            .caption(
-                if fonts {
-                    format!("{} — {label}", profile.name)
-                } else {
-                    String::new()
-                },
-                ("sans-serif", 16),
-            )
-            .build_cartesian_2d(
-                ws.min[a] - pad(a)..ws.max[a] + pad(a),
-                ws.min[b] - pad(b)..ws.max[b] + pad(b),
-            )?;
-        if fonts {
-            chart.configure_mesh().light_line_style(WHITE).draw()?;
-        }
-        chart.draw_series(std::iter::once(Rectangle::new(
-            [(ws.min[a], ws.min[b]), (ws.max[a], ws.max[b])],
-            BLACK.stroke_width(1),
-        )))?;
-        for (k, t) in trials.iter().enumerate() {
-            let colour = COLOURS[k % COLOURS.len()];
-            let (start, goal) = (t.trajectory.start, t.trajectory.goal);
-            let circle: Vec<(f64, f64)> = (0..=64)
-                .map(|k| {
-                    let t = k as f64 / 64.0 * std::f64::consts::TAU;
-                    (goal[a] + tolerance * t.cos(), goal[b] + tolerance * t.sin())
-                })
-                .collect();
-            chart.draw_series(std::iter::once(PathElement::new(
-                circle,
-                RGBColor(120, 120, 120).stroke_width(1),
-            )))?;
-            chart.draw_series(std::iter::once(Cross::new(
-                (goal[a], goal[b]),
-                6,
-                RED.stroke_width(2),
-            )))?;
-            chart.draw_series(std::iter::once(PathElement::new(
-                vec![(start[a], start[b]), (goal[a], goal[b])],
-                RGBColor(160, 160, 160).stroke_width(1),
-            )))?;
-            let points: Vec<(f64, f64)> = t.trajectory.path.iter().map(|p| (p[a], p[b])).collect();
-            chart.draw_series(std::iter::once(PathElement::new(
-                points,
-                colour.stroke_width(2),
-            )))?;
-            chart.draw_series(std::iter::once(Circle::new(
-                (start[a], start[b]),
-                4,
-                colour.filled(),
-            )))?;
-        }
-    }
-    root.present()?;
-    Ok(())
-}
-
-/// The metrics as a table.
-fn draw_metrics(path: &Path, report: &Report<'_>, fonts: bool) -> Result<()> {
-    let rows = report.trials.len() + 2;
-    let root = SVGBackend::new(path, (820, (rows as u32 + 1) * 26 + 20)).into_drawing_area();
-    root.fill(&WHITE)?;
-    if !fonts {
-        root.present()?;
-        return Ok(());
-    }
-    let opt = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.4}"));
-    let header = [
-        "trial",
-        "success",
-        "Fréchet (m)",
-        "RMSE (m)",
-        "inefficiency",
-        "force (N)",
-        "duration (s)",
-    ];
-    let mut lines: Vec<[String; 7]> = vec![header.map(str::to_string)];
-    for t in report.trials {
-        let m = &t.metrics;
-        lines.push([
-            t.trial.to_string(),
-            m.success.to_string(),
-            format!("{:.4}", m.frechet_m),
-            opt(m.rmse_m),
-            opt(m.path_inefficiency),
-            format!("{:.2}", m.resistive_force_n),
-            opt(m.duration_s),
-        ]);
-    }
-    let a = &report.aggregate;
-    lines.push([
-        "all".into(),
-        format!("{:.0} %", a.success_rate * 100.0),
-        format!("{:.4}", a.frechet_m),
-        opt(a.rmse_m),
-        opt(a.path_inefficiency),
-        format!("{:.2}", a.resistive_force_n),
-        opt(a.duration_s),
-    ]);
-    let title = format!(
-        "{} goal {} — policy {}",
-        report.embodiment, report.goal_index, report.policy
-    );
-    root.draw(&Text::new(title, (10, 8), ("sans-serif", 16).into_font()))?;
-    for (r, line) in lines.iter().enumerate() {
-        for (c, cell) in line.iter().enumerate() {
-            let style = if r == 0 || r == lines.len() - 1 {
-                ("sans-serif", 15).into_font().style(FontStyle::Bold)
-            } else {
-                ("sans-serif", 15).into_font()
-            };
-            root.draw(&Text::new(
-                cell.clone(),
-                (10 + c as i32 * 115, 36 + r as i32 * 26),
-                style,
-            ))?;
-        }
-    }
-    root.present()?;
-    Ok(())
 }

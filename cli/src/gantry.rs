@@ -8,7 +8,7 @@ use tactile::embodiment::Embodiment;
 use tactile::embodiment::gcode::{GcodeConfig, GcodeGantry};
 
 use crate::output::{print_json, print_text};
-use crate::run::vector;
+use crate::parse::vector;
 
 /// Jog a G-code gantry (Marlin) once: the move is clamped to the gantry3d
 /// workspace box (from outside it, it may only approach the box), the

@@ -1,6 +1,8 @@
 //! `tactile`: the libtactile command-line tool. Thin: it parses arguments,
 //! calls the SDK and prints results; other tools call it and read its JSON.
 
+// One module per subcommand; a subcommand imports only the helper modules
+// below it, never another subcommand.
 mod bench;
 mod bridge;
 mod demo;
@@ -9,11 +11,18 @@ mod fields;
 mod gantry;
 mod hhd;
 mod metrics;
-mod output;
 mod policy;
 mod record;
 mod run;
 mod shear;
+
+// Helpers: which model (`--policy`), argument values, the pipeline run
+// once for pictures, every picture, and stdout.
+mod models;
+mod output;
+mod parse;
+mod perceive;
+mod plot;
 
 use std::process::ExitCode;
 
@@ -68,6 +77,49 @@ fn main() -> ExitCode {
             // One line: the context chain joined, as `tactile: error: ...`.
             eprintln!("tactile: error: {e:#}");
             ExitCode::FAILURE
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    /// Every subcommand module, with its source.
+    const SUBCOMMANDS: [(&str, &str); 12] = [
+        ("bench", include_str!("bench.rs")),
+        ("bridge", include_str!("bridge.rs")),
+        ("demo", include_str!("demo.rs")),
+        ("eval", include_str!("eval.rs")),
+        ("fields", include_str!("fields.rs")),
+        ("gantry", include_str!("gantry.rs")),
+        ("hhd", include_str!("hhd.rs")),
+        ("metrics", include_str!("metrics.rs")),
+        ("policy", include_str!("policy.rs")),
+        ("record", include_str!("record.rs")),
+        ("run", include_str!("run.rs")),
+        ("shear", include_str!("shear.rs")),
+    ];
+    const HELPERS: [&str; 5] = ["models", "output", "parse", "perceive", "plot"];
+
+    /// Subcommands share code through the helper modules only, so none
+    /// depends on another (a `use crate::{...}` group is refused too: name
+    /// each helper).
+    #[test]
+    fn subcommands_import_only_helper_modules() {
+        for (name, source) in SUBCOMMANDS {
+            for (at, _) in source.match_indices("crate::") {
+                let module: String = source[at + "crate::".len()..]
+                    .chars()
+                    .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+                    .collect();
+                assert!(
+                    HELPERS.contains(&module.as_str()),
+                    "{name}.rs uses crate::{module}: only the helpers {HELPERS:?}"
+                );
+            }
+            assert!(
+                !source.contains("super::"),
+                "{name}.rs reaches up with super::"
+            );
         }
     }
 }

@@ -1,7 +1,6 @@
 //! `tactile policy`: check a policy model against the model contract, run
 //! it on one tensor, or write an example model.
 
-use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
@@ -12,44 +11,13 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 use tactile::perception::{Mode, PipelineConfig, Representation, Tensor};
 use tactile::policy::{
-    INPUT_NAME, ModelMetadata, OUTPUT_NAME, OnnxOptions, OnnxPolicy, Policy, SfeMlpWeights,
-    mlp_model, read_metadata_props, sfe_mlp_model,
+    INPUT_NAME, LoadOptions, LoadedPolicy, ModelMetadata, OUTPUT_NAME, Policy, SfeMlpWeights,
+    mlp_model, sfe_mlp_model,
 };
 
+use crate::models::resolve;
 use crate::output::print_json;
-
-/// The policy a closed-loop command runs: `choice` is a model file, or
-/// `reference` for the reference policy v = F / B (B = 30 N s/m, read off
-/// the synthetic sensor model for `grasp`), or nothing for the shipped
-/// model ($TACTILE_MODEL, else models/hhd-sfe-pt.onnx). A model's metadata
-/// picks its representation and preprocessing; `mode` is the reference
-/// policy's. Returns the policy, the pipeline it needs, and its name.
-pub(crate) fn load_closed_loop_policy(
-    choice: Option<&Path>,
-    mode: Mode,
-    grasp: &tactile::sensor::synthetic::Grasp,
-) -> Result<(OnnxPolicy, PipelineConfig, String)> {
-    let base = PipelineConfig {
-        mode,
-        ..PipelineConfig::default()
-    };
-    let path = match choice {
-        Some(p) if p.as_os_str() == "reference" => {
-            let model = tactile::sim::reference_policy_model(&base, grasp, 30.0)?;
-            let policy =
-                OnnxPolicy::from_bytes("reference", &model, &base, &OnnxOptions::default())?;
-            return Ok((policy, base, "reference".into()));
-        }
-        Some(p) => p.to_path_buf(),
-        None => crate::demo::default_model(),
-    };
-    let bytes = std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
-    let meta = read_metadata_props(&bytes).unwrap_or_default();
-    let pipeline = tactile::policy::pipeline_for_model(&meta, base);
-    let name = path.display().to_string();
-    let policy = OnnxPolicy::from_bytes(&name, &bytes, &pipeline, &OnnxOptions::default())?;
-    Ok((policy, pipeline, name))
-}
+use crate::parse::size;
 
 /// Policy models (ONNX): check one against the model contract, run it on a
 /// tensor, or write an example.
@@ -82,27 +50,35 @@ enum Repr {
     Tac,
 }
 
-/// TAC image size when neither the model nor the command line gives one.
+/// TAC image size of `--representation tac` and `policy example` when
+/// the command line gives none.
 const DEFAULT_TAC: (usize, usize) = (80, 107);
 
 /// Check that a model conforms to the contract and fits a pipeline.
 ///
-/// The pipeline is 320x427 GelSlim images in --mode (default compat)
-/// producing --representation (default: the representation the model
-/// declares, so an SF model is checked against an SF pipeline; a TAC
-/// pipeline takes the model's declared image size). On success prints one
-/// JSON object summarising the contract; otherwise fails with one line
-/// naming the offending field.
+/// The pipeline is 320x427 GelSlim images, by default the one the model
+/// declares (its preprocessing and representation; a TAC model's own image
+/// size). --mode and --representation check it against another pipeline
+/// instead: a model that does not fit is refused naming the metadata key.
+/// On success prints one JSON object summarising the contract; otherwise
+/// fails with one line naming the offending field.
 #[derive(clap::Args)]
 struct CheckArgs {
-    /// The model.
-    model: PathBuf,
-    /// Perception mode of the pipeline the model must fit.
-    #[arg(long, default_value = "compat")]
-    mode: Mode,
+    /// The model: a file, or the name of a shipped model (`hhd-sfe-pt`,
+    /// found in $TACTILE_MODELS_DIR, PREFIX/share/tactile/models or the
+    /// source tree). Default: the shipped policy.
+    model: Option<PathBuf>,
+    /// Perception mode of the pipeline the model must fit (default: the
+    /// model's own).
+    #[arg(long)]
+    mode: Option<Mode>,
     /// Representation the pipeline produces (default: the model's own).
     #[arg(long, value_enum)]
     representation: Option<Repr>,
+    /// With --representation tac, the pipeline's TAC image size as HxW
+    /// (default 80x107).
+    #[arg(long, value_name = "HxW", requires = "representation")]
+    tac_size: Option<String>,
 }
 
 /// Run a model on one tensor and print `{"velocity": [vx, vy, vz]}` (m/s,
@@ -112,7 +88,7 @@ struct CheckArgs {
 /// representation and preprocessing it declares.
 #[derive(clap::Args)]
 struct RunArgs {
-    /// The model.
+    /// The model: a file, or the name of a shipped model.
     model: PathBuf,
     /// JSON object with `tactile` [C][H][W], the model's input shape (`-`
     /// reads stdin).
@@ -164,79 +140,48 @@ pub fn run(args: &Args) -> Result<()> {
     }
 }
 
-/// The file's bytes and the contract metadata it declares (empty if it is
-/// not an ONNX model: loading it then says so).
-fn read_model(path: &Path) -> Result<(Vec<u8>, HashMap<String, String>)> {
-    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let metadata = read_metadata_props(&bytes).unwrap_or_default();
-    Ok((bytes, metadata))
-}
-
-fn parse_size(s: &str) -> Option<(usize, usize)> {
-    let (h, w) = s.split_once('x')?;
-    let (h, w) = (h.trim().parse().ok()?, w.trim().parse().ok()?);
-    (h > 0 && w > 0).then_some((h, w))
-}
-
-/// The representation `repr` with a TAC size from the model's
-/// `tactile.grid` (falling back to [`DEFAULT_TAC`]).
-fn representation(repr: Repr, metadata: &HashMap<String, String>) -> Representation {
-    match repr {
+/// The representation `repr`, TAC at `tac_size` (`HxW`, default
+/// [`DEFAULT_TAC`]).
+fn representation(repr: Repr, tac_size: Option<&str>) -> Result<Representation> {
+    Ok(match repr {
         Repr::Hhd => Representation::Hhd,
         Repr::Sf => Representation::ShearField,
         Repr::Tac => {
-            let (rows, cols) = metadata
-                .get("tactile.grid")
-                .and_then(|g| parse_size(g))
-                .unwrap_or(DEFAULT_TAC);
+            let (rows, cols) = match tac_size {
+                Some(s) => {
+                    size(s).with_context(|| format!("--tac-size {s:?} is not HxW (e.g. 80x107)"))?
+                }
+                None => DEFAULT_TAC,
+            };
             Representation::Tactile { rows, cols }
         }
-    }
+    })
 }
 
-/// What the model declares, as a [`Repr`] (HHD when it declares nothing
-/// recognisable: the contract check then names the field).
-fn declared(metadata: &HashMap<String, String>) -> Repr {
-    match metadata.get("tactile.representation").map(String::as_str) {
-        Some("sf") => Repr::Sf,
-        Some("tac") => Repr::Tac,
-        _ => Repr::Hhd,
-    }
-}
-
-/// Loads the model for a 320x427 pipeline in `mode` producing `repr`;
-/// `None` takes what the model declares (compat, or HHD, when it declares
-/// nothing usable: the contract check then names the field).
-fn load(
-    path: &Path,
-    mode: Option<Mode>,
-    repr: Option<Repr>,
-) -> Result<(OnnxPolicy, PipelineConfig)> {
-    let (bytes, metadata) = read_model(path)?;
-    let mode = mode.unwrap_or_else(|| {
-        metadata
-            .get("tactile.preprocessing")
-            .and_then(|m| m.parse().ok())
-            .unwrap_or_default()
-    });
-    let repr = repr.unwrap_or_else(|| declared(&metadata));
-    let config = PipelineConfig {
-        mode,
-        representation: representation(repr, &metadata),
-        ..PipelineConfig::default()
-    };
-    let name = path.display().to_string();
-    let policy = OnnxPolicy::from_bytes(&name, &bytes, &config, &OnnxOptions::default())?;
-    Ok((policy, config))
+/// Loads `model` (a file or a shipped model's name) with `options`.
+fn load(model: &Path, options: &LoadOptions) -> Result<LoadedPolicy> {
+    Ok(tactile::policy::load(resolve(Some(model))?, options)?)
 }
 
 fn check(args: &CheckArgs) -> Result<()> {
-    let (policy, config) = load(&args.model, Some(args.mode), args.representation)?;
-    let contract = policy.contract();
+    if args.tac_size.is_some() && args.representation != Some(Repr::Tac) {
+        bail!("--tac-size applies only to --representation tac");
+    }
+    let model = resolve(args.model.as_deref())?;
+    let options = LoadOptions {
+        mode: args.mode,
+        representation: args
+            .representation
+            .map(|r| representation(r, args.tac_size.as_deref()))
+            .transpose()?,
+        ..LoadOptions::default()
+    };
+    let loaded = tactile::policy::load(&model, &options)?;
+    let (config, contract) = (loaded.pipeline, loaded.contract());
     let [c, h, w] = contract.input_shape;
     let meta = &contract.metadata;
     print_json(&json!({
-        "model": args.model.display().to_string(),
+        "model": model.display().to_string(),
         "conforms": true,
         "pipeline": {
             "mode": config.mode.name(),
@@ -279,7 +224,7 @@ fn run_model(args: &RunArgs) -> Result<()> {
     };
     let input: Input = serde_json::from_str(&text)
         .with_context(|| format!("{name}: expected an object with `tactile` [C][H][W]"))?;
-    let (mut policy, _) = load(&args.model, None, None)?;
+    let mut policy = load(&args.model, &LoadOptions::default())?.policy;
     let shape = policy.contract().input_shape;
     let tensor = to_tensor(&name, &input.tactile, shape)?;
     let velocity = policy
@@ -330,18 +275,7 @@ fn example(args: &ExampleArgs) -> Result<()> {
     if args.tac_size.is_some() && args.representation != Repr::Tac {
         bail!("--tac-size applies only to --representation tac");
     }
-    let representation = match args.representation {
-        Repr::Hhd => Representation::Hhd,
-        Repr::Sf => Representation::ShearField,
-        Repr::Tac => {
-            let (rows, cols) = match &args.tac_size {
-                Some(s) => parse_size(s)
-                    .with_context(|| format!("--tac-size {s:?} is not HxW (e.g. 80x107)"))?,
-                None => DEFAULT_TAC,
-            };
-            Representation::Tactile { rows, cols }
-        }
-    };
+    let representation = representation(args.representation, args.tac_size.as_deref())?;
     let config = PipelineConfig {
         mode: args.mode,
         representation,

@@ -11,13 +11,15 @@ use serde::Serialize;
 use tactile::embodiment::profiles::Profile;
 use tactile::frame::SensorId;
 use tactile::perception::PipelineConfig;
-use tactile::policy::{OnnxOptions, OnnxPolicy};
+use tactile::policy::{LoadOptions, LoadedPolicy, load};
 use tactile::record::{Pacing, Recorder, RecorderOptions, Recording};
 use tactile::sensor::camera::{CameraConfig, CameraSensor, CameraSource};
 use tactile::sensor::{SensorPair, SyncConfig};
 use tactile::sim::{GoalSeeking, Operator, WorldConfig, record_demonstration};
 
+use crate::models::resolve;
 use crate::output::{print_json, print_text};
+use crate::parse::vector;
 
 /// Where `tactile record` takes frames from.
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
@@ -68,7 +70,8 @@ pub struct RecordArgs {
 pub struct ReplayArgs {
     /// The recording.
     file: PathBuf,
-    /// The policy (its metadata picks representation and mode).
+    /// The policy: a model file or a shipped model's name (its metadata
+    /// picks representation and mode).
     #[arg(long, value_name = "MODEL.onnx")]
     policy: PathBuf,
     /// Replay N times faster than recorded.
@@ -108,7 +111,7 @@ pub fn record(args: &RecordArgs) -> Result<()> {
         Source::Synthetic => {
             let profile = Profile::by_name("lbr_med_viscous")?;
             let goal = match &args.goal {
-                Some(g) => crate::run::vector(g, "--goal")?,
+                Some(g) => vector(g, "--goal")?,
                 None => profile.workspace.centre() + Vector3::new(0.08, -0.05, 0.03),
             };
             let mut config = WorldConfig::new(
@@ -167,20 +170,14 @@ pub fn replay(args: &ReplayArgs) -> Result<()> {
         (None, false) => Pacing::RealTime,
     };
     let recording = Arc::new(Recording::open(&args.file)?);
-    let bytes = std::fs::read(&args.policy)
-        .with_context(|| format!("cannot read {}", args.policy.display()))?;
-    let meta = tactile::policy::read_metadata_props(&bytes).unwrap_or_default();
-    let mut pipeline = tactile::policy::pipeline_for_model(&meta, PipelineConfig::default());
+    // The recording's image size; the model's own mode and representation.
+    let mut options = LoadOptions::default();
     if let Some((rows, cols)) = recording.image_size() {
-        pipeline.image_rows = rows;
-        pipeline.image_cols = cols;
+        (options.image_rows, options.image_cols) = (rows, cols);
     }
-    let policy = OnnxPolicy::from_bytes(
-        &args.policy.display().to_string(),
-        &bytes,
-        &pipeline,
-        &OnnxOptions::default(),
-    )?;
+    let LoadedPolicy {
+        policy, pipeline, ..
+    } = load(resolve(Some(&args.policy))?, &options)?;
     let report = tactile::eval::open_loop(recording, pipeline, policy, pacing)
         .context("open-loop replay")?;
     if args.json {

@@ -4,7 +4,6 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
-use nalgebra::Vector3;
 use serde::Serialize;
 use tactile::embodiment::gcode::{GcodeConfig, GcodeGantry};
 use tactile::embodiment::profiles::Profile;
@@ -14,7 +13,9 @@ use tactile::sim::{
     Fault, GoalSeeking, Operator, RunReport, WorldConfig, run_closed_loop, run_closed_loop_on,
 };
 
+use crate::models::closed_loop_policy;
 use crate::output::{print_json, print_text};
+use crate::parse::{gcode_config, sim_profile, vector};
 
 /// Closed loop in the simulated world: synthetic GelSlims on a simulated
 /// robot, perception, the policy and the TactileCompliance controller.
@@ -48,8 +49,9 @@ pub struct Args {
     #[arg(long, default_value = "panda")]
     profile: String,
     /// The policy: a model file (ONNX; its metadata picks the
-    /// representation and preprocessing), or `reference` for v = F / B
-    /// (default: the shipped models/hhd-sfe-pt.onnx, or $TACTILE_MODEL).
+    /// representation and preprocessing), a shipped model's name, or
+    /// `reference` for v = F / B (default: the shipped hhd-sfe-pt, found in
+    /// $TACTILE_MODELS_DIR, PREFIX/share/tactile/models or the source tree).
     #[arg(long, value_name = "MODEL.onnx|reference")]
     policy: Option<PathBuf>,
     /// Simulated seconds.
@@ -83,18 +85,6 @@ pub struct Args {
     samples: bool,
 }
 
-pub(crate) fn vector(text: &str, what: &str) -> Result<Vector3<f64>> {
-    let parts: Vec<f64> = text
-        .split(',')
-        .map(|p| p.trim().parse::<f64>())
-        .collect::<std::result::Result<_, _>>()
-        .with_context(|| format!("{what} {text:?}: expected three numbers separated by commas"))?;
-    match parts[..] {
-        [x, y, z] if parts.iter().all(|v| v.is_finite()) => Ok(Vector3::new(x, y, z)),
-        _ => bail!("{what} {text:?}: expected three finite numbers separated by commas"),
-    }
-}
-
 #[derive(Serialize)]
 struct Output<'a> {
     #[serde(flatten)]
@@ -119,44 +109,6 @@ struct Link {
     statuses: u64,
     foreign: u64,
     receiver_rejected: u32,
-}
-
-/// The profile of `sim:PROFILE`.
-pub(crate) fn sim_profile(spec: &str) -> Result<Profile> {
-    let name = spec.strip_prefix("sim:").with_context(|| {
-        format!("--embodiment {spec:?}: only simulated robots here, as sim:PROFILE")
-    })?;
-    Ok(Profile::by_name(name)?)
-}
-
-/// The adapter's configuration from `gcode:PORT[,baud=B][,window=W][,cadence_ms=C]`.
-pub(crate) fn gcode_config(spec: &str) -> Result<Option<GcodeConfig>> {
-    let Some(rest) = spec.strip_prefix("gcode:") else {
-        return Ok(None);
-    };
-    let mut parts = rest.split(',');
-    let port = parts.next().filter(|p| !p.is_empty()).with_context(|| {
-        format!("--embodiment {spec:?}: expected gcode:PORT[,baud=B][,window=W][,cadence_ms=C]")
-    })?;
-    let mut config = GcodeConfig::gantry3d(port);
-    for opt in parts {
-        let (key, value) = opt
-            .split_once('=')
-            .with_context(|| format!("--embodiment {spec:?}: {opt:?} is not KEY=VALUE"))?;
-        let number = || -> Result<u64> {
-            value.parse().with_context(|| {
-                format!("--embodiment {spec:?}: {key}={value:?} is not a whole number")
-            })
-        };
-        match key {
-            "baud" => config.baud = u32::try_from(number()?).context("baud")?,
-            "window" => config.window = number()? as usize,
-            "cadence_ms" => config.cadence = std::time::Duration::from_millis(number()?),
-            _ => bail!("--embodiment {spec:?}: unknown option {key:?} (baud, window, cadence_ms)"),
-        }
-    }
-    config.validate()?;
-    Ok(Some(config))
 }
 
 /// The robot of `--embodiment`.
@@ -218,8 +170,8 @@ pub fn run(args: &Args) -> Result<()> {
         .iter()
         .map(|f| f.parse::<Fault>())
         .collect::<tactile::Result<Vec<_>>>()?;
-    let (policy, pipeline, policy_name) =
-        crate::policy::load_closed_loop_policy(args.policy.as_deref(), args.mode, &profile.grasp)?;
+    let loaded = closed_loop_policy(args.policy.as_deref(), args.mode, &profile.grasp)?;
+    let (policy, pipeline, policy_name) = (loaded.policy, loaded.pipeline, loaded.name);
     let mut config = WorldConfig::new(profile, operator, pipeline);
     config.seed = args.seed;
     config.faults = faults;

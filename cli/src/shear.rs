@@ -2,13 +2,13 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use serde::Serialize;
-use tactile::frame::{RgbImage, SensorId};
 use tactile::image_io::read_png;
-use tactile::perception::{Mode, Pipeline, PipelineConfig, Representation};
+use tactile::perception::Mode;
 
 use crate::output::print_json;
+use crate::perceive::shear;
 
 /// Shear field and natural HHD of both sensors from PNG images.
 ///
@@ -72,26 +72,4 @@ pub fn run(args: &Args) -> Result<()> {
         shear_field,
         hhd,
     })
-}
-
-type Nested = Vec<Vec<Vec<f32>>>;
-
-/// Runs the pipeline once on `[(base, current); 2]` (left, right).
-pub fn shear(pairs: &[(&RgbImage, &RgbImage); 2], mode: Mode) -> Result<(Nested, Nested)> {
-    let (rows, cols) = pairs[0].0.size();
-    let config = PipelineConfig {
-        mode,
-        representation: Representation::Hhd,
-        image_rows: rows,
-        image_cols: cols,
-        parallel: true,
-    };
-    let mut pipeline = Pipeline::new(config).context("building the pipeline")?;
-    pipeline.set_base(SensorId::Left, pairs[0].0)?;
-    pipeline.set_base(SensorId::Right, pairs[1].0)?;
-    pipeline.process(pairs[0].1, pairs[1].1)?;
-    let hhd = pipeline
-        .hhd()
-        .context("the HHD representation has an HHD tensor")?;
-    Ok((pipeline.shear_field().to_nested(), hhd.to_nested()))
 }

@@ -1,6 +1,7 @@
 //! `tactile demo`: the shipped policy reaches at least 10 of the 12
 //! (robot, goal) pairs within the paper's 15 % tolerance, and the demo
-//! writes its tables and pictures.
+//! writes its tables (read back: each chart has its own table's numbers)
+//! and pictures.
 
 use std::process::Command;
 
@@ -34,10 +35,67 @@ fn the_shipped_policy_reaches_ten_of_twelve_goals() {
         let svg = std::fs::read_to_string(dir.join(format!("trajectories_{robot}.svg"))).unwrap();
         assert!(svg.contains("<svg") && svg.contains("<polyline"), "{robot}");
     }
-    assert!(
-        std::fs::read_to_string(dir.join("tables.svg"))
-            .unwrap()
-            .contains("<rect")
-    );
+    let svg = std::fs::read_to_string(dir.join("tables.svg")).unwrap();
+    check_tables_svg(&svg, &report["tables"]);
     std::fs::remove_dir_all(dir).ok();
+}
+
+/// The robots as the tables name them, by embodiment.
+const COLUMNS: [(&str, &str); 4] = [
+    ("lbr_med", "LBR Med"),
+    ("panda", "Panda"),
+    ("gantry3d", "3D Gantry"),
+    ("duaro1", "duAro1"),
+];
+
+/// tables.svg read back: Table I's chart has the report's Fréchet
+/// distances, Table II's its success rates, a bar per method and robot,
+/// and every robot named under each chart.
+fn check_tables_svg(svg: &str, tables: &serde_json::Value) {
+    let doc = roxmltree::Document::parse(svg).expect("tables.svg is well-formed XML");
+    let rows = tables.as_array().unwrap();
+    for (id, field, scale) in [
+        ("table-1", "frechet_mm_mean", 1.0),
+        ("table-2", "success_rate", 100.0),
+    ] {
+        let chart = doc
+            .descendants()
+            .find(|n| n.attribute("id") == Some(id))
+            .unwrap_or_else(|| panic!("no chart {id}"));
+        let named: Vec<&str> = chart
+            .descendants()
+            .filter(|n| n.attribute("class") == Some("robot"))
+            .filter_map(|n| n.text())
+            .collect();
+        assert_eq!(named, COLUMNS.map(|c| c.1), "{id}: robots on the x axis");
+        let bars: Vec<_> = chart
+            .descendants()
+            .filter(|n| n.attribute("class") == Some("bar"))
+            .collect();
+        assert_eq!(
+            bars.len(),
+            rows.len() * 4,
+            "{id}: one bar per method and robot"
+        );
+        for row in rows {
+            let method = row["method"].as_str().unwrap();
+            for cell in row["cells"].as_array().unwrap() {
+                let embodiment = cell["embodiment"].as_str().unwrap();
+                let robot = COLUMNS.iter().find(|c| c.0 == embodiment).unwrap().1;
+                let want = cell[field].as_f64().unwrap() * scale;
+                let bar = bars
+                    .iter()
+                    .find(|b| {
+                        b.attribute("data-method") == Some(method)
+                            && b.attribute("data-robot") == Some(robot)
+                    })
+                    .unwrap_or_else(|| panic!("{id}: no bar for {method} on {robot}"));
+                let got: f64 = bar.attribute("data-value").unwrap().parse().unwrap();
+                assert!(
+                    (got - want).abs() < 1e-9,
+                    "{id} {method} {robot}: {got} is not the report's {field} {want}"
+                );
+            }
+        }
+    }
 }

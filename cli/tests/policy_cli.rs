@@ -1,7 +1,7 @@
 //! `tactile policy` as other tools call it: models written here with the
 //! SDK's model builder, JSON out, one-line errors naming the field.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use rand::{RngExt, SeedableRng};
@@ -11,10 +11,25 @@ use tactile::perception::{Mode, PipelineConfig, Representation};
 use tactile::policy::{ModelBuilder, ModelMetadata, metadata_keys, mlp_model};
 
 fn tactile(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_tactile"))
-        .args(args)
-        .output()
-        .expect("run tactile")
+    tactile_with(args, None)
+}
+
+/// `tactile` with `TACTILE_MODELS_DIR` set to `models_dir`, or unset.
+fn tactile_with(args: &[&str], models_dir: Option<&Path>) -> Output {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_tactile"));
+    command.args(args).env_remove("TACTILE_MODELS_DIR");
+    if let Some(dir) = models_dir {
+        command.env("TACTILE_MODELS_DIR", dir);
+    }
+    command.output().expect("run tactile")
+}
+
+/// The repository's `models/`.
+fn shipped_models() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .join("models")
 }
 
 fn scratch(name: &str) -> PathBuf {
@@ -164,25 +179,32 @@ fn check_fails_naming_a_missing_key() {
 }
 
 #[test]
-fn check_fails_naming_the_preprocessing() {
-    // Trained on `fast`, checked against the default compat pipeline.
+fn check_takes_the_mode_from_the_model_and_fails_naming_the_preprocessing_when_told_otherwise() {
+    // Trained on `fast`: checked against a fast pipeline by default ...
     let fast = PipelineConfig {
         mode: Mode::Fast,
         ..PipelineConfig::default()
     };
     let model = write("fast.onnx", &linear_model(&fast, |_| {}));
-    let out = tactile(&["policy", "check", path_str(&model)]);
-    assert_clean_error(&out, "tactile.preprocessing");
-    assert_clean_error(&out, "\"fast\"");
-    // ... and fine against a fast pipeline.
-    let summary = stdout_json(&tactile(&[
+    let summary = stdout_json(&tactile(&["policy", "check", path_str(&model)]));
+    assert_eq!(summary["preprocessing"], "fast");
+    assert_eq!(summary["pipeline"]["mode"], "fast");
+    let told = stdout_json(&tactile(&[
         "policy",
         "check",
         path_str(&model),
         "--mode",
         "fast",
     ]));
-    assert_eq!(summary["preprocessing"], "fast");
+    assert_eq!(
+        told, summary,
+        "an explicit mode that agrees changes nothing"
+    );
+    // ... and refused against a compat one, naming the key and both modes.
+    let out = tactile(&["policy", "check", path_str(&model), "--mode", "compat"]);
+    assert_clean_error(&out, "tactile.preprocessing");
+    assert_clean_error(&out, "\"fast\"");
+    assert_clean_error(&out, "\"compat\"");
     // A preprocessing this SDK does not know.
     let model = write(
         "unknown-preprocessing.onnx",
@@ -208,6 +230,57 @@ fn check_fails_cleanly_on_files_that_are_not_models() {
     );
     let wrong_mode = tactile(&["policy", "check", path_str(&junk), "--mode", "turbo"]);
     assert_eq!(wrong_mode.status.code(), Some(2), "a usage error");
+}
+
+#[test]
+fn the_shipped_policy_checks_by_default_in_its_own_fast_mode() {
+    let shipped = shipped_models().join("hhd-sfe-pt.onnx");
+    let by_path = stdout_json(&tactile(&["policy", "check", path_str(&shipped)]));
+    assert_eq!(by_path["preprocessing"], "fast");
+    assert_eq!(by_path["pipeline"]["mode"], "fast");
+    assert_eq!(by_path["representation"], "hhd");
+    assert_eq!(by_path["input_shape"], serde_json::json!([8, 13, 18]));
+    let out = tactile(&["policy", "check", path_str(&shipped), "--mode", "compat"]);
+    assert_clean_error(&out, "tactile.preprocessing");
+    // No argument, or its name: the same model, found in the source tree
+    // above the test's binary (target/debug/tactile).
+    for args in [&["policy", "check"][..], &["policy", "check", "hhd-sfe-pt"]] {
+        let summary = stdout_json(&tactile(args));
+        let found = PathBuf::from(summary["model"].as_str().unwrap());
+        assert_eq!(
+            found.canonicalize().unwrap(),
+            shipped.canonicalize().unwrap(),
+            "{args:?}"
+        );
+        assert_eq!(summary["preprocessing"], "fast", "{args:?}");
+    }
+}
+
+#[test]
+fn models_are_found_by_name_in_tactile_models_dir_first() {
+    let dir = scratch("models-dir");
+    std::fs::create_dir_all(&dir).unwrap();
+    let sf = linear_model(&sf_config(), |_| {});
+    std::fs::write(dir.join("mine.onnx"), &sf).unwrap();
+    std::fs::write(dir.join("hhd-sfe-pt.onnx"), &sf).unwrap();
+    let summary = stdout_json(&tactile_with(&["policy", "check", "mine"], Some(&dir)));
+    assert_eq!(summary["model"], path_str(&dir.join("mine.onnx")));
+    assert_eq!(summary["representation"], "sf");
+    // The variable's folder comes before the source tree's.
+    let summary = stdout_json(&tactile_with(&["policy", "check"], Some(&dir)));
+    assert_eq!(summary["model"], path_str(&dir.join("hhd-sfe-pt.onnx")));
+    // An unknown name: every place looked, on one line.
+    let out = tactile_with(&["policy", "check", "no-such-model"], Some(&dir));
+    assert_clean_error(&out, "no-such-model.onnx");
+    assert_clean_error(&out, &format!("TACTILE_MODELS_DIR {}", dir.display()));
+    assert_clean_error(&out, "install prefix ");
+    assert_clean_error(
+        &out,
+        &format!(
+            "source tree {}",
+            shipped_models().canonicalize().unwrap().display()
+        ),
+    );
 }
 
 /// `W x + b` in f64, `w` row-major `[3][n]`.

@@ -1,0 +1,91 @@
+//! Values of command-line arguments: vectors (`3,0,0`), sizes (`80x107`)
+//! and embodiment specs (`sim:panda`, `gcode:PORT,...`).
+
+use anyhow::{Context, Result, bail};
+use nalgebra::Vector3;
+use tactile::embodiment::gcode::GcodeConfig;
+use tactile::embodiment::profiles::Profile;
+
+/// Three finite numbers separated by commas; `what` names the argument.
+pub fn vector(text: &str, what: &str) -> Result<Vector3<f64>> {
+    let parts: Vec<f64> = text
+        .split(',')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<std::result::Result<_, _>>()
+        .with_context(|| format!("{what} {text:?}: expected three numbers separated by commas"))?;
+    match parts[..] {
+        [x, y, z] if parts.iter().all(|v| v.is_finite()) => Ok(Vector3::new(x, y, z)),
+        _ => bail!("{what} {text:?}: expected three finite numbers separated by commas"),
+    }
+}
+
+/// `HxW` with both positive.
+pub fn size(s: &str) -> Option<(usize, usize)> {
+    let (h, w) = s.split_once('x')?;
+    let (h, w) = (h.trim().parse().ok()?, w.trim().parse().ok()?);
+    (h > 0 && w > 0).then_some((h, w))
+}
+
+/// The profile of `sim:PROFILE`.
+pub fn sim_profile(spec: &str) -> Result<Profile> {
+    let name = spec.strip_prefix("sim:").with_context(|| {
+        format!("--embodiment {spec:?}: only simulated robots here, as sim:PROFILE")
+    })?;
+    Ok(Profile::by_name(name)?)
+}
+
+/// The adapter's configuration from `gcode:PORT[,baud=B][,window=W][,cadence_ms=C]`;
+/// `None` for a spec of another kind.
+pub fn gcode_config(spec: &str) -> Result<Option<GcodeConfig>> {
+    let Some(rest) = spec.strip_prefix("gcode:") else {
+        return Ok(None);
+    };
+    let mut parts = rest.split(',');
+    let port = parts.next().filter(|p| !p.is_empty()).with_context(|| {
+        format!("--embodiment {spec:?}: expected gcode:PORT[,baud=B][,window=W][,cadence_ms=C]")
+    })?;
+    let mut config = GcodeConfig::gantry3d(port);
+    for opt in parts {
+        let (key, value) = opt
+            .split_once('=')
+            .with_context(|| format!("--embodiment {spec:?}: {opt:?} is not KEY=VALUE"))?;
+        let number = || -> Result<u64> {
+            value.parse().with_context(|| {
+                format!("--embodiment {spec:?}: {key}={value:?} is not a whole number")
+            })
+        };
+        match key {
+            "baud" => config.baud = u32::try_from(number()?).context("baud")?,
+            "window" => config.window = number()? as usize,
+            "cadence_ms" => config.cadence = std::time::Duration::from_millis(number()?),
+            _ => bail!("--embodiment {spec:?}: unknown option {key:?} (baud, window, cadence_ms)"),
+        }
+    }
+    config.validate()?;
+    Ok(Some(config))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn vectors_take_three_finite_numbers() {
+        assert_eq!(
+            vector("3, 0,-1.5", "--push").unwrap(),
+            Vector3::new(3.0, 0.0, -1.5)
+        );
+        for bad in ["3,0", "1,2,3,4", "a,b,c", "1,2,inf", ""] {
+            let err = vector(bad, "--push").unwrap_err().to_string();
+            assert!(err.starts_with("--push"), "{bad:?}: {err}");
+        }
+    }
+
+    #[test]
+    fn sizes_are_two_positive_numbers() {
+        assert_eq!(size("80x107"), Some((80, 107)));
+        assert_eq!(size("0x3"), None);
+        assert_eq!(size("80"), None);
+        assert_eq!(size("8x-1"), None);
+    }
+}
