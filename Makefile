@@ -12,7 +12,7 @@ CARGO ?= cargo
 VENV_PY := .venv/bin/python
 export ORT_DYLIB_PATH ?= $(CURDIR)/.deps/onnxruntime/lib/libonnxruntime.so
 
-.PHONY: setup demo train train-check test lint bench compare clean lib header check-abi test-c test-cpp test-python install fuzz
+.PHONY: setup demo train train-check test lint bench compare clean lib header check-abi test-c test-cpp test-python install test-install fuzz
 
 FUZZ_SECONDS ?= 60
 
@@ -99,11 +99,16 @@ test-c: lib
 test-python: test-c
 	TACTILE_LIBRARY=$(CURDIR)/out/lib/libtactile.so $(VENV_PY) -m pytest -q bindings/python/tests
 
-# Install the library, headers, CMake package, tactile.pc and the shipped
-# models under PREFIX.
+# Install the library, headers, CMake package, tactile.pc, the `tactile`
+# tool and the shipped models under PREFIX.
 install:
-	$(CARGO) build --quiet $(if $(filter release,$(PROFILE)),--release) -p tactile-capi
+	$(CARGO) build --quiet $(if $(filter release,$(PROFILE)),--release) -p tactile-capi -p tactile-cli
 	scripts/install.sh $(PREFIX) $(PROFILE)
+
+# The installed `tactile`, copied away from the source tree, finds the
+# models of its own prefix and runs the shipped policy.
+test-install: setup
+	ORT_DYLIB_PATH=$(ORT_DYLIB_PATH) MAKE=$(MAKE) tests/install/installed_cli.sh
 
 # The C++ wrapper through the installed CMake package (and pkg-config).
 test-cpp: test-c

@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Installs libtactile under PREFIX: lib/libtactile.so* and libtactile.a,
-# include/tactile.h and tactile.hpp, the CMake package and tactile.pc, and
-# the shipped policy models (with their cards) in share/tactile/models.
+# include/tactile.h and tactile.hpp, the CMake package and tactile.pc, the
+# `tactile` tool in bin/, and the shipped policy models (with their cards)
+# in share/tactile/models, where the tool finds them from its own path
+# (bin/../share/tactile/models).
 # Usage: scripts/install.sh PREFIX [debug|release]
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -11,7 +13,8 @@ VERSION="$(sed -n 's/^version = "\(.*\)"/\1/p' "$ROOT/Cargo.toml" | head -1)"
 MAJOR="${VERSION%%.*}"
 "$ROOT/scripts/link-libtactile.sh" "$PROFILE" "$PREFIX/lib"
 install -m 644 "$ROOT/target/$PROFILE/libtactile.a" "$PREFIX/lib/libtactile.a"
-install -d "$PREFIX/include" "$PREFIX/lib/cmake/tactile" "$PREFIX/lib/pkgconfig" "$PREFIX/share/tactile/models"
+install -d "$PREFIX/bin" "$PREFIX/include" "$PREFIX/lib/cmake/tactile" "$PREFIX/lib/pkgconfig" "$PREFIX/share/tactile/models"
+install -m 755 "$ROOT/target/$PROFILE/tactile" "$PREFIX/bin/tactile"
 install -m 644 "$ROOT/include/tactile.h" "$ROOT/bindings/cpp/tactile.hpp" "$PREFIX/include/"
 install -m 644 "$ROOT"/models/*.onnx "$ROOT"/models/*.json "$PREFIX/share/tactile/models/"
 fill() { sed -e "s|@VERSION@|$VERSION|g" -e "s|@MAJOR@|$MAJOR|g" -e "s|@PREFIX@|$PREFIX|g" "$1" >"$2"; }
