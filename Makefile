@@ -13,7 +13,7 @@ CARGO ?= cargo
 VENV_PY := .venv/bin/python
 export ORT_DYLIB_PATH ?= $(CURDIR)/.deps/onnxruntime/lib/libonnxruntime.so
 
-.PHONY: setup demo train train-check test lint bench compare clean lib header check-abi test-c test-cpp test-python install fuzz docs wheel test-wheel
+.PHONY: setup demo train train-check test lint bench compare clean lib header check-abi test-c test-cpp test-python install test-install fuzz docs wheel test-wheel
 
 FUZZ_SECONDS ?= 60
 
@@ -56,7 +56,7 @@ test: lint
 	$(VENV_PY) bench/python_pipeline.py --check
 	TACTILE_BIN=target/debug/tactile $(VENV_PY) -m pytest -q tests/python
 	$(CARGO) run --quiet -p tactile-examples --example closed_loop
-	$(MAKE) --no-print-directory test-cpp test-python test-wheel check-abi docs
+	$(MAKE) --no-print-directory test-cpp test-python test-wheel test-install check-abi docs
 	$(MAKE) --no-print-directory fuzz FUZZ_SECONDS=20
 
 # Coverage-guided fuzzing (cargo fuzz, libFuzzer) of each target in turn:
@@ -117,11 +117,16 @@ wheel: lib
 test-wheel: wheel
 	bindings/python/wheel/test.sh dist
 
-# Install the library, headers, CMake package, tactile.pc and the shipped
-# models under PREFIX.
+# Install the library, headers, CMake package, tactile.pc, the `tactile`
+# tool and the shipped models under PREFIX.
 install:
-	$(CARGO) build --quiet $(if $(filter release,$(PROFILE)),--release) -p tactile-capi
+	$(CARGO) build --quiet $(if $(filter release,$(PROFILE)),--release) -p tactile-capi -p tactile-cli
 	scripts/install.sh $(PREFIX) $(PROFILE)
+
+# The installed `tactile`, copied away from the source tree, finds the
+# models of its own prefix and runs the shipped policy.
+test-install: setup
+	ORT_DYLIB_PATH=$(ORT_DYLIB_PATH) MAKE=$(MAKE) tests/install/installed_cli.sh
 
 # The C++ wrapper through the installed CMake package (and pkg-config).
 test-cpp: test-c

@@ -390,7 +390,7 @@ fn main() -> Result<()> {
                 started.elapsed().as_secs_f64()
             );
             let data_card = json!({
-                "demonstrations": {"robot": "lbr_med_viscous (simulated, f = -B v, B = 30 N s/m)", "config": config,
+                "demonstrations": {"robot": format!("lbr_med_viscous (simulated, f = -B v, B = {} N s/m)", tactile_sim::DEMONSTRATION_DAMPING), "config": config,
                                     "episodes": eps.len(), "pairs": d.len(), "objects": "one random object per episode (mass, patch size and offset, friction)"},
                 "pretraining": {"contacts": pre.len(), "what": "random shear, pressing and torsion on random objects, gels and lighting"},
                 "preprocessing": d.mode.name(),
