@@ -177,8 +177,10 @@ int main(int argc, char **argv) {
             printf("t %.2f s: kind %u hold %u, v (%+.4f, %+.4f, %+.4f) m/s\n", (double)tick * period_ns * 1e-9,
                    cmd.kind, cmd.hold, cmd.velocity[0], cmd.velocity[1], cmd.velocity[2]);
         if (tick * period_ns >= (uint64_t)(seconds * 1e9)) atomic_store(&cameras_on, 0);
-        if (cmd.kind == TACTILE_COMMAND_STOP && cmd.hold == TACTILE_HOLD_STALE) break;
+        /* (The very first tick, before any answer, is a STOP too.) */
+        if (!atomic_load(&cameras_on) && cmd.kind == TACTILE_COMMAND_STOP) break;
     }
+    atomic_store(&cameras_on, 0);
     pthread_join(perception, NULL);
     tactile_controller_free(controller); /* frees the policy too */
     /* ANCHOR_END: command */

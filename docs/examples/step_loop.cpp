@@ -78,7 +78,8 @@ int main(int argc, char **argv) try {
             std::printf("tick %lld: kind %u hold %u, v (%+.4f, %+.4f, %+.4f) m/s\n", static_cast<long long>(tick),
                         cmd.kind, cmd.hold, cmd.velocity[0], cmd.velocity[1], cmd.velocity[2]);
         if (tick * period >= std::chrono::duration<double>(seconds)) cameras_on = false;
-        if (cmd.kind == TACTILE_COMMAND_STOP && cmd.hold == TACTILE_HOLD_STALE) break;
+        // (The very first tick, before any answer, is a STOP too.)
+        if (!cameras_on && cmd.kind == TACTILE_COMMAND_STOP) break;
     }
     // ANCHOR_END: threads
     return 0;

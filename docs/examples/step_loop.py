@@ -64,8 +64,8 @@ def main():
                       f"v {np.round(command.velocity, 4) + 0.0} m/s")
             if tick * period >= seconds:
                 cameras_on.clear()                 # the cameras stop: the answers go stale
-            if command.kind == "stop" and command.hold == "stale":
-                break
+            if not cameras_on.is_set() and command.kind == "stop":
+                break                              # (the first tick, before any answer, is a stop too)
     finally:
         cameras_on.clear()
         perception.join()
