@@ -109,12 +109,28 @@ fn a_udp_run_moves_the_receivers_axes_and_leaves_them_stopped() {
     assert!(frames >= 10 && frames + skipped >= 28, "{report}");
     // The receiver's own account agrees with the host's.
     let pos: Vec<f64> = serde_json::from_value(last["position"].clone()).unwrap();
-    assert!((pos[0] - end[0]).abs() < 1e-3, "{pos:?} vs {end:?}");
+    // The host reads its final position after the stop's answer or after
+    // waiting 2 ms for it; on a busy host the answer comes later and the
+    // robot moves on for up to one more period at the run's top speed.
+    let slack = report["max_speed"].as_f64().unwrap() * 0.01;
+    eprintln!(
+        "receiver {:.4} m, host {:.4} m (allowed {:.4} m)",
+        pos[0],
+        end[0],
+        1e-3 + slack
+    );
+    assert!((pos[0] - end[0]).abs() < 1e-3 + slack, "{pos:?} vs {end:?}");
     assert_eq!(last["state"], "stopped-by-command");
     assert_eq!(last["velocity"], serde_json::json!([0.0, 0.0, 0.0]));
     assert_eq!(last["rejected"], 0);
     assert_eq!(last["watchdog_trips"], 0);
-    assert!(last["applied"].as_u64().unwrap() >= 95, "{last} {report}");
+    // Every tick reached the receiver as a set-point or, while the answer
+    // was stale (perception late on a busy machine), as a stop: none lost.
+    let (applied, stops) = (
+        last["applied"].as_u64().unwrap(),
+        last["stops"].as_u64().unwrap(),
+    );
+    assert!(applied + stops >= 95, "{last} {report}");
     let link = &report["link"];
     assert_eq!(link["receiver_state"], "StoppedByCommand");
     assert_eq!(link["state"], "up");
