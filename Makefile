@@ -164,7 +164,7 @@ compare: setup
 # `tactile` would overwrite the SDK's pages). The guide's example programs
 # (docs/examples/) are compiled, not run. Fails on any warning: mdbook's,
 # the compilers', rustdoc's (-D warnings) and a broken link
-# (docs/check_links.py; docs/pending-links.txt lists targets still to come).
+# (docs/check_links.py).
 MDBOOK ?= $(or $(shell command -v mdbook),$(or $(CARGO_HOME),$(HOME)/.cargo)/bin/mdbook)
 
 docs: setup

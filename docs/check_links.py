@@ -8,11 +8,6 @@ docs under BOOK_DIR/api, which rustdoc checks itself with -D warnings)
 must name a file that exists, and a `#fragment` an id or anchor in it.
 Links to other sites are not followed (the build is offline). Prints one
 line per broken link and exits 1 if there is any.
-
-docs/pending-links.txt lists link targets (paths under BOOK_DIR, one per
-line, `#` comments) that colleagues' unmerged work will create: a broken
-link to one of them is reported as pending, not as an error, and an entry
-that resolves is reported as ready to be removed.
 """
 
 import html.parser
@@ -71,39 +66,13 @@ def broken_links(book):
                 yield source, link, f"no id {fragment!r} in {target.relative_to(book.resolve()) if book.resolve() in target.parents else target}"
 
 
-PENDING = pathlib.Path(__file__).resolve().parent / "pending-links.txt"
-
-
-def pending_targets():
-    if not PENDING.is_file():
-        return set()
-    lines = (line.split("#", 1)[0].strip() for line in PENDING.read_text().splitlines())
-    return {line for line in lines if line}
-
-
 def main():
     if len(sys.argv) != 2:
         sys.exit(__doc__.strip().splitlines()[2])
     book = pathlib.Path(sys.argv[1])
     if not (book / "index.html").is_file():
         sys.exit(f"check_links: {book} holds no built book (index.html)")
-    pending = pending_targets()
-    broken, waiting = [], set()
-    for source, link, why in broken_links(book):
-        target = (source.parent / urllib.parse.urlsplit(link).path).resolve()
-        try:
-            key = target.relative_to(book.resolve()).as_posix()
-        except ValueError:
-            key = None
-        if key in pending:
-            waiting.add(key)
-        else:
-            broken.append((source, link, why))
-    for key in sorted(pending - waiting):
-        if (book / key).exists():
-            print(f"check_links: {key} exists now: remove it from {PENDING.name}", file=sys.stderr)
-    for key in sorted(waiting):
-        print(f"check_links: pending (see {PENDING.name}): {key}", file=sys.stderr)
+    broken = list(broken_links(book))
     for source, link, why in broken:
         print(f"{source.relative_to(book)}: broken link {link}: {why}", file=sys.stderr)
     if broken:
