@@ -105,19 +105,17 @@ int main(int argc, char **argv) {
     TRY(tactile_synthetic_new(TACTILE_SIDE_RIGHT, 2, ROWS, COLS, &gel[1]));
 
     /* ANCHOR: setup */
-    tactile_pipeline_options pipeline;
     tactile_controller_options options;
     tactile_policy *policy = NULL;
     tactile_controller *controller = NULL;
 
-    /* The pipeline must be the one the model was trained on: the shipped
-     * hhd-sfe-pt.onnx declares tactile.preprocessing = fast. */
-    TRY(tactile_pipeline_options_default(&pipeline));
-    pipeline.mode = TACTILE_MODE_FAST;
-    TRY(tactile_policy_load(argv[1], &pipeline, NULL, &policy));
+    /* NULL pipeline options: the pipeline the model declares (the shipped
+     * hhd-sfe-pt.onnx was trained on fast preprocessing and takes HHD). */
+    TRY(tactile_policy_load(argv[1], NULL, NULL, &policy));
 
+    /* options.pipeline keeps its defaults, TACTILE_MODE_FROM_MODEL and
+     * TACTILE_REPRESENTATION_FROM_MODEL: the policy's pipeline. */
     TRY(tactile_controller_options_default(&options));
-    options.pipeline = pipeline;
     /* Your robot, in its base frame: metres, seconds. */
     options.robot.command_kind = TACTILE_COMMAND_DELTA_POSE; /* or TACTILE_COMMAND_VELOCITY */
     options.robot.rate_hz = 100.0;                           /* you call step at this rate */

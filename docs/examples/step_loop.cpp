@@ -29,12 +29,12 @@ int main(int argc, char **argv) try {
     tactile::Synthetic left_gel(tactile::Side::Left, 1), right_gel(tactile::Side::Right, 2);
 
     // ANCHOR: setup
-    auto pipeline = tactile::pipeline_defaults();
-    pipeline.mode = TACTILE_MODE_FAST;  // what the shipped hhd-sfe-pt.onnx was trained on
+    // The defaults' pipeline mode and representation are FROM_MODEL: the
+    // policy loads with the pipeline its model declares, and the controller
+    // runs the policy's.
     auto options = tactile::controller_defaults();
-    options.pipeline = pipeline;
     options.robot = tactile::robot_profile("panda");  // or fill in your robot's fields
-    tactile::Controller controller(options, tactile::Policy::load(argv[1], pipeline));
+    tactile::Controller controller(options, tactile::Policy::load(argv[1]));
     // ANCHOR_END: setup
 
     controller.tare(left_gel.read(), right_gel.read());

@@ -21,9 +21,8 @@ def main():
     left_gel, right_gel = tactile.Synthetic("left", seed=1), tactile.Synthetic("right", seed=2)
 
     # ANCHOR: setup
-    # The pipeline must be the one the model was trained on: the shipped
-    # hhd-sfe-pt.onnx declares tactile.preprocessing = fast.
-    policy = tactile.Policy.load(model, mode="fast")
+    # The pipeline the model declares (the shipped hhd-sfe-pt.onnx: fast, HHD).
+    policy = tactile.Policy.load(model)
     robot = tactile.robot_profile("panda")        # a dict: adapt it to your robot
     controller = tactile.Controller(policy, robot=robot, shaping={"max_speed": 0.1})
     # ANCHOR_END: setup
