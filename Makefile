@@ -2,7 +2,8 @@
 #   make demo   the paper's task: the shipped policy on four simulated
 #               students x three goals, Tables I and II, pictures in out/demo
 #   make train  demonstrations -> dataset -> training -> models/ (committed)
-#   make test   format, lint and every test (Rust, C/C++ later, Python)
+#   make test   format, lint and every test (Rust, the core alone, C/ASan,
+#               C++/CMake, Python, the wheel, the installed tool, ABI, docs, fuzz)
 #   make bench  tactile bench, criterion benches, and the side-by-side Python run
 #   make docs   the user guide (docs/, mdBook) and the API docs, in out/docs/book
 SHELL := bash

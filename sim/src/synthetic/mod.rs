@@ -13,7 +13,7 @@
 //! ```
 //! use tactile::frame::SensorId;
 //! use tactile::sensor::TactileSensor;
-//! use tactile::sensor::synthetic::{ContactLoad, SyntheticConfig, SyntheticGelSlim};
+//! use tactile_sim::synthetic::{ContactLoad, SyntheticConfig, SyntheticGelSlim};
 //!
 //! let mut gel = SyntheticGelSlim::new(SyntheticConfig::new(SensorId::Left, 7)).unwrap();
 //! let base = gel.read().unwrap();
