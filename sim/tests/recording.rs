@@ -81,10 +81,30 @@ fn frames_and_robot_state_read_back_exactly() {
     );
 }
 
+/// The byte spans (record start, record end) of the top-level chunk
+/// records of an MCAP file: an opcode byte, a u64 length, the body.
+fn chunk_spans(bytes: &[u8]) -> Vec<(usize, usize)> {
+    let mut spans = Vec::new();
+    let mut at = 8;
+    while at + 9 <= bytes.len() {
+        let op = bytes[at];
+        let len = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
+        let end = at + 9 + len;
+        if op == 0x06 {
+            spans.push((at, end));
+        }
+        if op == 0x0F || end > bytes.len() {
+            break;
+        }
+        at = end;
+    }
+    spans
+}
+
 #[test]
 fn a_file_cut_anywhere_gives_its_complete_chunks_or_a_clear_error() {
     // Small chunks: many cut points fall between and inside chunks.
-    let (bytes, _) = record(30, 16 << 10);
+    let (bytes, frames) = record(30, 16 << 10);
     let full = Recording::from_bytes(&bytes, "memory").unwrap().frames[0].len();
     let mut prefixes = 0;
     for cut in (0..bytes.len()).step_by(bytes.len() / 97 + 1) {
@@ -107,13 +127,49 @@ fn a_file_cut_anywhere_gives_its_complete_chunks_or_a_clear_error() {
         prefixes > 50,
         "most cuts keep a readable prefix ({prefixes})"
     );
-    // Garbage in the middle: a clear error or the prefix before it.
+    // Garbage in the middle of a chunk's compressed records: exactly the
+    // complete chunks before it (what a cut at that chunk's start reads),
+    // marked truncated, naming the damaged chunk.
+    let chunks = chunk_spans(&bytes);
+    assert!(chunks.len() > 4, "{} chunks", chunks.len());
+    let &(start, end) = chunks
+        .iter()
+        .find(|&&(s, e)| s <= bytes.len() / 2 && bytes.len() / 2 < e)
+        .or(chunks.get(chunks.len() / 2))
+        .unwrap();
+    assert!(start > chunks[0].0, "the damaged chunk is not the first");
+    let mid = (start + end) / 2;
+    assert!(
+        mid + 64 < end && mid > start + 200,
+        "inside the chunk's data"
+    );
     let mut damaged = bytes.clone();
-    let mid = damaged.len() / 2;
     damaged[mid..mid + 64].fill(0xAB);
-    if let Ok(rec) = Recording::from_bytes(&damaged, "damaged") {
-        assert!(rec.frames[0].len() <= full);
+    let before = Recording::from_bytes(&bytes[..start], "prefix").unwrap();
+    let rec = Recording::from_bytes(&damaged, "damaged").unwrap();
+    let why = rec.truncated.as_deref().expect("marked truncated");
+    assert!(why.contains(&format!("chunk at byte {start}")), "{why}");
+    for side in SensorId::BOTH {
+        let n = before.frames[side.index()].len();
+        assert!(n > 0 && n < full, "{n} of {full} frames before the damage");
+        assert_eq!(rec.frames[side.index()], before.frames[side.index()]);
+        for (g, want) in rec.frames[side.index()].iter().zip(&frames) {
+            assert_eq!(g.image, want[side.index()].image);
+        }
     }
+    assert_eq!(rec.twists, before.twists);
+    // Garbage over the first chunk: nothing readable, a decode error
+    // naming the damage.
+    let (s0, e0) = chunks[0];
+    let mut damaged = bytes.clone();
+    damaged[(s0 + e0) / 2..(s0 + e0) / 2 + 64].fill(0xAB);
+    let err = Recording::from_bytes(&damaged, "damaged").unwrap_err();
+    assert_eq!(err.kind(), ErrorKind::Decode, "{err}");
+    let text = err.to_string();
+    assert!(
+        text.contains("no readable message") && text.contains(&format!("chunk at byte {s0}")),
+        "{text}"
+    );
     assert!(Recording::from_bytes(b"not an mcap file at all", "junk").is_err());
     assert_eq!(
         Recording::open("/nonexistent.mcap").unwrap_err().kind(),

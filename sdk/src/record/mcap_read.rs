@@ -138,7 +138,7 @@ fn chunk_records(body: &[u8]) -> Result<Vec<u8>, String> {
     let mut f = Fields::new(body);
     let (_start, _end) = (f.u64(), f.u64());
     let uncompressed = f.u64().ok_or("short chunk header")?;
-    let _crc = f.u32();
+    let crc = f.u32().ok_or("short chunk header")?;
     let compression = f.string().ok_or("short chunk header")?;
     let len = f.u64().ok_or("short chunk header")?;
     let data = usize::try_from(len)
@@ -168,6 +168,15 @@ fn chunk_records(body: &[u8]) -> Result<Vec<u8>, String> {
         return Err(format!(
             "decompressed to {} bytes, the header says {uncompressed}",
             out.len()
+        ));
+    }
+    // The CRC-32 of the uncompressed records (0: not computed). Damage in
+    // a stored (incompressible) block decompresses without complaint: only
+    // this sees it.
+    let actual = crc32fast::hash(&out);
+    if crc != 0 && actual != crc {
+        return Err(format!(
+            "records fail their CRC (0x{actual:08x}, the header says 0x{crc:08x})"
         ));
     }
     Ok(out)
