@@ -267,11 +267,51 @@ fn a_non_finite_velocity_is_an_error_not_a_velocity() {
 
 #[test]
 fn the_library_is_found_from_configuration_first() {
-    let found = tactile::policy::find_onnxruntime(None).unwrap();
+    use tactile::policy::find_onnxruntime;
+    // What the environment (or the setup folder) gives.
+    let found = find_onnxruntime(None).unwrap();
     assert!(found.is_file());
-    assert_eq!(
-        tactile::policy::find_onnxruntime(Some(&found)).unwrap(),
-        found
+    // A configured library elsewhere (a link to the same file, under a
+    // name nothing else looks for) is the one returned, not `found`.
+    let dir = std::env::temp_dir().join(format!("tactile-ort-config-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let configured = dir.join("libonnxruntime-configured.so");
+    let _ = std::fs::remove_file(&configured);
+    std::os::unix::fs::symlink(&found, &configured).unwrap();
+    let got = find_onnxruntime(Some(&configured));
+    std::fs::remove_dir_all(&dir).unwrap();
+    assert_eq!(got.unwrap(), configured);
+    assert_ne!(configured, found);
+    // A configured library that is not there is an error naming it, not a
+    // silent fall-back to `found`, also when loading a model.
+    let missing = dir.join("libonnxruntime-missing.so");
+    let err = find_onnxruntime(Some(&missing)).unwrap_err();
+    assert_eq!(err.kind(), ErrorKind::Runtime, "{err}");
+    assert!(
+        err.to_string().contains(&missing.display().to_string()),
+        "{err}"
+    );
+    let n = 8 * 13 * 18;
+    let model = mlp_model(
+        [8, 13, 18],
+        &ModelMetadata::for_pipeline(&hhd_config(), &card()),
+        &[(vec![0.0; 3 * n], vec![0.0; 3])],
+    );
+    let err = OnnxPolicy::from_bytes(
+        "test.onnx",
+        &model,
+        &hhd_config(),
+        &OnnxOptions {
+            library: Some(missing.clone()),
+            ..OnnxOptions::default()
+        },
+    )
+    .err()
+    .unwrap();
+    assert_eq!(err.kind(), ErrorKind::Runtime, "{err}");
+    assert!(
+        err.to_string().contains(&missing.display().to_string()),
+        "{err}"
     );
     let err = OnnxPolicy::load(
         "/nonexistent/model.onnx",

@@ -24,8 +24,9 @@ const SETUP_LIBRARY: &str = concat!(
 /// How to run a model.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct OnnxOptions {
-    /// The ONNX Runtime shared library; `None` looks in `ORT_DYLIB_PATH`,
-    /// then in the folder the setup script fills.
+    /// The ONNX Runtime shared library (it must exist: no other is tried);
+    /// `None` looks in `ORT_DYLIB_PATH`, then in the folder the setup
+    /// script fills.
     pub library: Option<PathBuf>,
     /// Threads inside one operator. 1 keeps the control path predictable.
     pub intra_threads: usize,
@@ -40,16 +41,28 @@ impl Default for OnnxOptions {
     }
 }
 
-/// Finds the ONNX Runtime library: `configured`, then `ORT_DYLIB_PATH`,
-/// then the setup script's folder.
+/// Finds the ONNX Runtime library: `configured` if given (and only it),
+/// else `ORT_DYLIB_PATH`, then the setup script's folder.
 ///
-/// Errors: none of them exists ([`crate::ErrorKind::Runtime`]), saying
-/// where it looked.
+/// Errors: a configured library that is not there, naming it (a
+/// configuration that names a library is not silently replaced by
+/// another); none of the others exists; both [`crate::ErrorKind::Runtime`],
+/// saying where it looked.
 pub fn find_onnxruntime(configured: Option<&Path>) -> Result<PathBuf> {
+    if let Some(path) = configured {
+        if path.is_file() {
+            return Ok(path.to_path_buf());
+        }
+        return Err(Error::Runtime {
+            reason: format!(
+                "the configured ONNX Runtime library {} is not a file",
+                path.display()
+            ),
+        });
+    }
     let mut looked = Vec::new();
     let env = std::env::var_os("ORT_DYLIB_PATH").map(PathBuf::from);
     let candidates = [
-        configured.map(|p| ("configuration", p.to_path_buf())),
         env.map(|p| ("ORT_DYLIB_PATH", p)),
         Some(("setup folder", PathBuf::from(SETUP_LIBRARY))),
     ];
