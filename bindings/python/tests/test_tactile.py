@@ -511,8 +511,16 @@ def test_feeding_on_one_thread_while_stepping_on_another(fixtures):
         feeder.start()
         commands = [controller.step([0.55, 0.0, 0.40], np.zeros(3), now) for _ in range(20)]
         feeder.join()
+        after = controller.step([0.55, 0.0, 0.40], np.zeros(3), now)
     assert [valid for valid, _ in answers] == [True] * 4
-    assert all(c.kind in ("none", "delta_pose", "stop") for c in commands)
+    # Until the first answer lands: one stop (the robot is held), then
+    # nothing to send; from then on the lbr_med's delta poses, following
+    # the policy. How many of each depends on the threads' timing.
+    kinds = [c.kind for c in commands]
+    waiting = kinds.index("delta_pose") if "delta_pose" in kinds else len(kinds)
+    assert kinds == (["stop"] + ["none"] * (waiting - 1) if waiting else []) + ["delta_pose"] * (20 - waiting), kinds
+    assert all((c.hold == "none") == (c.kind == "delta_pose") for c in commands), [(c.kind, c.hold) for c in commands]
+    assert after.kind == "delta_pose" and after.hold == "none" and np.abs(after.value).sum() > 0
 
 
 def test_the_controller_takes_over_the_policy(fixtures):
