@@ -17,6 +17,15 @@ export ORT_DYLIB_PATH ?= $(CURDIR)/.deps/onnxruntime/lib/libonnxruntime.so
 
 FUZZ_SECONDS ?= 60
 
+# Only `make header` may rewrite include/tactile.h: a TACTILE_BLESS_HEADER
+# in the caller's environment does not reach any other recipe.
+unexport TACTILE_BLESS_HEADER
+
+# The lab's shared folder beside the checkout: when it is there, the test
+# comparing the bundled reference data with it must run (not just report).
+SHARED_DIR := $(abspath $(CURDIR)/../shared)
+SHARED_ENV := $(if $(wildcard $(SHARED_DIR)/reference),TACTILE_SHARED_DIR=$(SHARED_DIR))
+
 PREFIX ?= /usr/local
 PROFILE ?= release
 
@@ -49,12 +58,12 @@ lint: setup
 	$(CARGO) clippy -p tactile --no-default-features --all-targets --quiet -- -D warnings
 
 test: lint
-	$(CARGO) test --workspace --quiet
+	env -u TACTILE_BLESS_HEADER $(SHARED_ENV) $(CARGO) test --workspace --quiet
 	@echo "the core alone (tactile --no-default-features): pipeline, policy, controller;" \
 		"skipped there, needing features: pipeline_reference, opencv_parity (record, opencv), gcode_link, gcode_wire, gcode_virtual_printer (gcode)"
-	$(CARGO) test -p tactile --no-default-features --quiet
+	$(SHARED_ENV) $(CARGO) test -p tactile --no-default-features --quiet
 	$(VENV_PY) bench/python_pipeline.py --check
-	TACTILE_BIN=target/debug/tactile $(VENV_PY) -m pytest -q tests/python
+	TACTILE_BIN=target/debug/tactile $(VENV_PY) -m pytest -q -rs tests/python
 	$(CARGO) run --quiet -p tactile-examples --example closed_loop
 	$(MAKE) --no-print-directory test-cpp test-python test-wheel test-install check-abi docs
 	$(MAKE) --no-print-directory fuzz FUZZ_SECONDS=20
@@ -83,9 +92,10 @@ lib: setup
 	$(CARGO) build --quiet -p tactile-capi -p tactile-cli
 	scripts/link-libtactile.sh debug out/lib
 
-# Regenerate include/tactile.h from capi/ (commit the result).
+# Regenerate include/tactile.h from capi/ (commit the result); the test
+# says when it rewrote it. The only recipe that sets TACTILE_BLESS_HEADER.
 header:
-	TACTILE_BLESS_HEADER=1 $(CARGO) test --quiet -p tactile-capi --test header
+	TACTILE_BLESS_HEADER=1 $(CARGO) test --quiet -p tactile-capi --test header -- --nocapture
 
 # The C API from C99 under AddressSanitizer and UBSan, and the header on
 # its own as C99, C11, C++11 and C++17 with warnings as errors.
@@ -103,7 +113,7 @@ test-c: lib
 
 # The Python package over ctypes, against the freshly linked library.
 test-python: test-c
-	TACTILE_LIBRARY=$(CURDIR)/out/lib/libtactile.so $(VENV_PY) -m pytest -q bindings/python/tests
+	TACTILE_LIBRARY=$(CURDIR)/out/lib/libtactile.so $(VENV_PY) -m pytest -q -rs bindings/python/tests
 
 # The Python package as a platform wheel carrying libtactile.so (from make
 # lib) and the shipped models: dist/tactile-VERSION-py3-none-PLATFORM.whl.
@@ -142,7 +152,7 @@ test-cpp: test-c
 
 # The committed header and ABI baseline match what the sources build.
 check-abi: lib
-	$(CARGO) test --quiet -p tactile-capi --test header
+	env -u TACTILE_BLESS_HEADER $(CARGO) test --quiet -p tactile-capi --test header
 	scripts/check-abi.sh out/lib/libtactile.so include/tactile.h
 	scripts/check-abi.sh --self-test out/lib/libtactile.so include/tactile.h
 

@@ -1,5 +1,6 @@
 //! The committed header is what cbindgen makes of the current sources.
-//! `TACTILE_BLESS_HEADER=1` rewrites it (that is what `make header` does).
+//! `TACTILE_BLESS_HEADER=1` rewrites it when it differs, and says so (only
+//! `make header` sets it; without it a stale header fails the test).
 
 use std::path::Path;
 
@@ -21,16 +22,29 @@ fn generate() -> String {
 fn the_committed_header_is_current() {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../include/tactile.h");
     let fresh = generate();
-    if std::env::var_os("TACTILE_BLESS_HEADER").is_some() {
+    let committed = std::fs::read_to_string(&path).unwrap_or_default();
+    // Only `make header` sets the variable (the Makefile unexports it
+    // everywhere else): then a differing header is rewritten, and the run
+    // says so; without it, a differing header fails.
+    let bless = std::env::var_os("TACTILE_BLESS_HEADER").is_some();
+    assert!(
+        !(bless && std::env::var_os("CI").is_some()),
+        "TACTILE_BLESS_HEADER is set under CI: the header is checked there, never rewritten"
+    );
+    if committed != fresh && bless {
         std::fs::create_dir_all(path.parent().unwrap()).unwrap();
         std::fs::write(&path, &fresh).unwrap();
-        return;
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), fresh);
+        eprintln!(
+            "TACTILE_BLESS_HEADER: rewrote {} from the sources: commit it",
+            path.display()
+        );
+    } else {
+        assert!(
+            committed == fresh,
+            "include/tactile.h differs from a fresh cbindgen run: run `make header` and commit it"
+        );
     }
-    let committed = std::fs::read_to_string(&path).unwrap_or_default();
-    assert!(
-        committed == fresh,
-        "include/tactile.h differs from a fresh cbindgen run: run `make header` and commit it"
-    );
 }
 
 #[test]
