@@ -108,10 +108,32 @@ self-test)
     cp "$HEADER" "$WORK/tactile.h"
     sed -i '0,/uint32_t mode;/s//uint64_t mode;/' "$WORK/tactile.h"
     cmp -s "$HEADER" "$WORK/tactile.h" && { echo "check-abi: self-test could not break the header" >&2; exit 1; }
-    if check "$WORK/tactile.h" 2>/dev/null; then
+    # The struct whose field was widened: the first typedef after it.
+    struct="$(awk '/uint64_t mode;/ {hit=1} hit && /^} tactile_/ {sub(/^} /, ""); sub(/;.*/, ""); print; exit}' "$WORK/tactile.h")"
+    [[ -n "$struct" ]] || { echo "check-abi: self-test could not name the broken struct" >&2; exit 1; }
+    if check "$WORK/tactile.h" >"$WORK/self-test.log" 2>&1; then
         echo "check-abi: self-test FAILED: a broken header passed" >&2
         exit 1
     fi
-    echo "check-abi: self-test ok (a broken header is caught)"
+    # It must fail for that reason and no other: the layouts differ in that
+    # struct, abi-compliance-checker calls the ABI incompatible, and nothing
+    # else (symbols, the layout program, the version) is reported.
+    why=()
+    grep -q '^check-abi: layouts differ from the baseline$' "$WORK/self-test.log" \
+        || why+=("no layout difference reported")
+    grep -Eq "^[-+]$struct( size |\\.)" "$WORK/self-test.log" \
+        || why+=("the layout diff does not show $struct")
+    grep -q '^check-abi: abi-compliance-checker finds the ABI incompatible with the baseline$' "$WORK/self-test.log" \
+        || why+=("abi-compliance-checker's verdict is not 'incompatible'")
+    if grep -E "^check-abi: (symbols outside|exported symbols differ|the header's layout program failed|major version changed)" "$WORK/self-test.log" >/dev/null; then
+        why+=("it also failed for another reason")
+    fi
+    if ((${#why[@]})); then
+        echo "check-abi: self-test FAILED: the broken header failed, but not as expected:" >&2
+        printf '  - %s\n' "${why[@]}" >&2
+        sed 's/^/  | /' "$WORK/self-test.log" >&2
+        exit 1
+    fi
+    echo "check-abi: self-test ok (a widened field of $struct is caught by the layout check and abi-compliance-checker)"
     ;;
 esac
