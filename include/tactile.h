@@ -76,6 +76,33 @@
 #define TACTILE_HOLD_STOPPED 3
 
 /**
+ * `tactile_command.hold`: a frame's `capture_ns` was later than the
+ * step's `now_ns` (beyond 10 ms) or earlier than the previous frame's, or
+ * `now_ns` went back: the two sides are not on one clock. The robot is
+ * stopped at once; holds until `tactile_controller_resume`.
+ */
+#define TACTILE_HOLD_CLOCK 4
+
+/**
+ * `tactile_command.hold`: a delta-pose robot's reported position is more
+ * than 50 mm from the commanded set-point (it did not follow, or the host
+ * did not send the commands). The robot is stopped at once; holds until
+ * `tactile_controller_resume`.
+ */
+#define TACTILE_HOLD_DIVERGED 5
+
+/**
+ * `tactile_controller_flight_log`'s `which`: the most recent steps.
+ */
+#define TACTILE_FLIGHT_LOG_RECENT 0
+
+/**
+ * `tactile_controller_flight_log`'s `which`: the steps up to the last
+ * fault that stopped the robot (frozen then; empty if there was none).
+ */
+#define TACTILE_FLIGHT_LOG_LAST_FAULT 1
+
+/**
  * `tactile_pipeline_options.mode`: as the model declares (its
  * `tactile.preprocessing`), the default. Where there is no model
  * (`tactile_pipeline_new`, or `tactile_sim_run` with the reference policy)
@@ -526,6 +553,64 @@ typedef struct {
 } tactile_sim_report;
 
 /**
+ * One command step in the flight log. Base frame, metres, seconds.
+ */
+typedef struct {
+  /**
+   * The step's `now_ns`.
+   */
+  uint64_t now_ns;
+  /**
+   * The interval the step integrated over, s.
+   */
+  double interval_s;
+  /**
+   * Sequence number of the answer used (1 for the first fed); 0: none.
+   */
+  uint64_t answer_seq;
+  /**
+   * That answer's `capture_ns` (0 without one).
+   */
+  uint64_t capture_ns;
+  /**
+   * Non-zero when `policy_velocity` holds the policy's answer.
+   */
+  uint32_t policy_valid;
+  /**
+   * The policy's tool-frame velocity, m/s.
+   */
+  double policy_velocity[3];
+  /**
+   * The commanded velocity, m/s.
+   */
+  double velocity[3];
+  /**
+   * What was sent: `TACTILE_COMMAND_NONE`, `_VELOCITY`, `_DELTA_POSE`, `_STOP`.
+   */
+  uint32_t sent;
+  /**
+   * Its value: velocity (m/s) or displacement (m).
+   */
+  double value[3];
+  /**
+   * The commanded position after the step, m.
+   */
+  double commanded_position[3];
+  /**
+   * The position the host reported, m.
+   */
+  double reported_position[3];
+  /**
+   * `TACTILE_HOLD_*` of the step.
+   */
+  uint32_t hold;
+  /**
+   * How long the step took, microseconds.
+   */
+  double step_us;
+} tactile_flight_record;
+
+/**
  * How to run a model. Initialise with `tactile_policy_options_default`.
  */
 typedef struct {
@@ -655,9 +740,19 @@ tactile_status tactile_controller_feed(tactile_controller *controller,
  * One command tick at `now_ns` with the robot's `state`: the newest
  * answer goes through the watchdog, the frame mapping and the shaping;
  * `command` receives what to send (velocity or delta-pose, or STOP: stop
- * the robot and hold). Call at `robot.rate_hz`. The first call takes the
- * state's position as the commanded position. Never blocks on the
- * perception side; allocates nothing. Thread safety: the command thread.
+ * the robot and hold).
+ *
+ * `now_ns` is the host's monotonic clock (`CLOCK_MONOTONIC`), the clock
+ * of every `capture_ns` given to `tactile_controller_feed`. Time is
+ * measured: each step integrates over the interval since the step before
+ * (call at about `robot.rate_hz`; faster, slower or jittery calls keep the
+ * limits per second of real time), and a step more than 0.2 s after the
+ * one before starts afresh from `state` (the first step does too). A
+ * velocity robot's walls act on `state.position`; a delta-pose robot must
+ * report within 50 mm of its commanded set-point (`TACTILE_HOLD_DIVERGED`
+ * otherwise). Before any answer was fed the hold is STALE and the first
+ * step says STOP. Never blocks on the perception side; allocates nothing.
+ * Thread safety: the command thread.
  *
  * # Safety
  * `state` readable, `command` writable.
@@ -677,7 +772,9 @@ tactile_status tactile_controller_step(tactile_controller *controller,
 tactile_status tactile_controller_stop(tactile_controller *controller);
 
 /**
- * Clears a stop; the next step starts from the robot's reported position.
+ * Clears a stop or a latched fault (`TACTILE_HOLD_CLOCK`,
+ * `TACTILE_HOLD_DIVERGED`); the next step starts afresh from the robot's
+ * reported position.
  * Thread safety: the command thread.
  * # Safety
  * The handle's threading rule above.
@@ -704,6 +801,27 @@ tactile_status tactile_sim_options_default(tactile_sim_options *options);
 tactile_status tactile_sim_run(const tactile_sim_options *options,
                                tactile_policy *policy,
                                tactile_sim_report *report);
+
+/**
+ * Copies the flight log (`which`: `TACTILE_FLIGHT_LOG_RECENT` or
+ * `_LAST_FAULT`) into `records`: the newest `min(capacity, held)` steps,
+ * oldest first, `*written` of them. `record_size` is
+ * `sizeof(tactile_flight_record)` as the caller was compiled with (a
+ * larger one gets a zeroed tail). With `records` NULL and `capacity` 0,
+ * `*written` is the number held. The log keeps at least 2.5 s of steps at
+ * four times `robot.rate_hz`. Allocates nothing. Thread safety: the
+ * command thread (it takes the command side's lock).
+ *
+ * # Safety
+ * `records` writable for `capacity * record_size` bytes (or NULL with
+ * `capacity` 0); `written` writable.
+ */
+tactile_status tactile_controller_flight_log(const tactile_controller *controller,
+                                             uint32_t which,
+                                             tactile_flight_record *records,
+                                             size_t record_size,
+                                             size_t capacity,
+                                             size_t *written);
 
 /**
  * Fills `options` with the defaults (mode and representation as the

@@ -181,15 +181,19 @@ public:
         handle_.reset(c);
     }
     void tare(Span<const uint8_t> left, Span<const uint8_t> right) {
+        same_size(left, right);
         detail::check(tactile_controller_tare(handle_.get(), left.data(), right.data(), left.size()));
     }
-    /// Perception and policy on a new pair; the answer (valid or not).
+    /// Perception and policy on a new pair captured at `capture_ns`
+    /// (CLOCK_MONOTONIC ns, the clock step() is given); the answer (valid or not).
     tactile_perception feed(Span<const uint8_t> left, Span<const uint8_t> right, uint64_t capture_ns) {
+        same_size(left, right);
         tactile_perception p{};
         detail::check(tactile_controller_feed(handle_.get(), left.data(), right.data(), left.size(), capture_ns, &p));
         return p;
     }
-    /// One command tick: what to send to the robot.
+    /// One command tick at `now_ns` (CLOCK_MONOTONIC ns): what to send to
+    /// the robot. Each tick integrates over the measured time since the last.
     tactile_command step(const tactile_robot_state &state, uint64_t now_ns) {
         tactile_command c{};
         detail::check(tactile_controller_step(handle_.get(), &state, now_ns, &c));
@@ -197,9 +201,26 @@ public:
     }
     void stop() { detail::check(tactile_controller_stop(handle_.get())); }
     void resume() { detail::check(tactile_controller_resume(handle_.get())); }
+    /// The flight log, oldest first: TACTILE_FLIGHT_LOG_RECENT or _LAST_FAULT.
+    std::vector<tactile_flight_record> flight_log(uint32_t which = TACTILE_FLIGHT_LOG_RECENT) const {
+        std::size_t held = 0;
+        detail::check(tactile_controller_flight_log(handle_.get(), which, nullptr, sizeof(tactile_flight_record), 0, &held));
+        std::vector<tactile_flight_record> records(held);
+        detail::check(tactile_controller_flight_log(handle_.get(), which, records.data(), sizeof(tactile_flight_record),
+                                                    records.size(), &held));
+        records.resize(held);
+        return records;
+    }
     tactile_controller *get() const noexcept { return handle_.get(); }
 
 private:
+    // The C call takes one length for both images: a right image shorter
+    // than the left would be read past its end.
+    static void same_size(Span<const uint8_t> left, Span<const uint8_t> right) {
+        if (left.size() != right.size())
+            throw Error(TACTILE_ERR_SHAPE, "left and right images differ in size (" + std::to_string(left.size()) +
+                                               " and " + std::to_string(right.size()) + " bytes)");
+    }
     detail::Handle<tactile_controller, tactile_controller_free> handle_;
 };
 

@@ -42,6 +42,16 @@ pub const TACTILE_HOLD_STALE: u32 = 1;
 pub const TACTILE_HOLD_FAULT: u32 = 2;
 /// `tactile_command.hold`: stopped by `tactile_controller_stop`.
 pub const TACTILE_HOLD_STOPPED: u32 = 3;
+/// `tactile_command.hold`: a frame's `capture_ns` was later than the
+/// step's `now_ns` (beyond 10 ms) or earlier than the previous frame's, or
+/// `now_ns` went back: the two sides are not on one clock. The robot is
+/// stopped at once; holds until `tactile_controller_resume`.
+pub const TACTILE_HOLD_CLOCK: u32 = 4;
+/// `tactile_command.hold`: a delta-pose robot's reported position is more
+/// than 50 mm from the commanded set-point (it did not follow, or the host
+/// did not send the commands). The robot is stopped at once; holds until
+/// `tactile_controller_resume`.
+pub const TACTILE_HOLD_DIVERGED: u32 = 5;
 
 /// The robot as the controller must know it: base frame, metres, seconds.
 #[repr(C)]
@@ -227,7 +237,8 @@ impl Embodiment for HostRobot {
 struct CommandSide {
     stage: CommandStage,
     robot: HostRobot,
-    synced: bool,
+    /// `tactile_controller_stop` was called: the next step says STOP.
+    stop_pending: bool,
 }
 
 /// A step-form controller. Opaque. `tactile_controller_feed` (perception)
@@ -375,6 +386,9 @@ pub unsafe extern "C" fn tactile_controller_new(
             },
             stale_after_s: s.stale_after_s,
             wall_margin_m: s.wall_margin_m,
+            // Not in tactile_shaping yet (it grows with the 1.0 ABI): the
+            // defaults, documented at TACTILE_HOLD_CLOCK / _DIVERGED.
+            ..ShapingConfig::default()
         };
         let mut robot = robot_from(&opts.robot)?;
         let stage = CommandStage::new(shaping, &mut robot)?;
@@ -391,7 +405,7 @@ pub unsafe extern "C" fn tactile_controller_new(
                 command: Mutex::new(CommandSide {
                     stage,
                     robot,
-                    synced: false,
+                    stop_pending: false,
                 }),
                 latest: LatestValue::new(),
             },
@@ -495,9 +509,19 @@ pub unsafe extern "C" fn tactile_controller_feed(
 /// One command tick at `now_ns` with the robot's `state`: the newest
 /// answer goes through the watchdog, the frame mapping and the shaping;
 /// `command` receives what to send (velocity or delta-pose, or STOP: stop
-/// the robot and hold). Call at `robot.rate_hz`. The first call takes the
-/// state's position as the commanded position. Never blocks on the
-/// perception side; allocates nothing. Thread safety: the command thread.
+/// the robot and hold).
+///
+/// `now_ns` is the host's monotonic clock (`CLOCK_MONOTONIC`), the clock
+/// of every `capture_ns` given to `tactile_controller_feed`. Time is
+/// measured: each step integrates over the interval since the step before
+/// (call at about `robot.rate_hz`; faster, slower or jittery calls keep the
+/// limits per second of real time), and a step more than 0.2 s after the
+/// one before starts afresh from `state` (the first step does too). A
+/// velocity robot's walls act on `state.position`; a delta-pose robot must
+/// report within 50 mm of its commanded set-point (`TACTILE_HOLD_DIVERGED`
+/// otherwise). Before any answer was fed the hold is STALE and the first
+/// step says STOP. Never blocks on the perception side; allocates nothing.
+/// Thread safety: the command thread.
 ///
 /// # Safety
 /// `state` readable, `command` writable.
@@ -533,7 +557,7 @@ pub unsafe extern "C" fn tactile_controller_step(
         let CommandSide {
             stage,
             robot,
-            synced,
+            stop_pending,
         } = &mut *side;
         robot.state = EmbodimentState {
             position,
@@ -542,11 +566,7 @@ pub unsafe extern "C" fn tactile_controller_step(
             time_ns: state.time_ns,
         };
         robot.command = None;
-        robot.stop = false;
-        if !*synced {
-            stage.sync_position(position);
-            *synced = true;
-        }
+        robot.stop = std::mem::take(stop_pending);
         let report = stage.step(c.latest.latest(), now_ns, robot)?;
         let (kind, value) = match (robot.stop, robot.command) {
             (true, _) => (TACTILE_COMMAND_STOP, [0.0; 3]),
@@ -559,12 +579,7 @@ pub unsafe extern "C" fn tactile_controller_step(
             value,
             velocity: report.velocity.into(),
             position: report.position.into(),
-            hold: match report.hold {
-                Hold::None => TACTILE_HOLD_NONE,
-                Hold::Stale => TACTILE_HOLD_STALE,
-                Hold::Fault => TACTILE_HOLD_FAULT,
-                Hold::Stopped => TACTILE_HOLD_STOPPED,
-            },
+            hold: hold_code(report.hold),
         };
         Ok(())
     })
@@ -583,13 +598,20 @@ pub unsafe extern "C" fn tactile_controller_stop(
         // SAFETY: live handle; command half locked below.
         let c = unsafe { self::controller(controller) }?;
         let mut side = c.command.lock().unwrap_or_else(|e| e.into_inner());
-        let CommandSide { stage, robot, .. } = &mut *side;
+        let CommandSide {
+            stage,
+            robot,
+            stop_pending,
+        } = &mut *side;
+        *stop_pending = true;
         stage.stop(robot)?;
         Ok(())
     })
 }
 
-/// Clears a stop; the next step starts from the robot's reported position.
+/// Clears a stop or a latched fault (`TACTILE_HOLD_CLOCK`,
+/// `TACTILE_HOLD_DIVERGED`); the next step starts afresh from the robot's
+/// reported position.
 /// Thread safety: the command thread.
 /// # Safety
 /// The handle's threading rule above.
@@ -604,10 +626,10 @@ pub unsafe extern "C" fn tactile_controller_resume(
         let CommandSide {
             stage,
             robot,
-            synced,
+            stop_pending,
         } = &mut *side;
         stage.resume(robot)?;
-        *synced = false;
+        *stop_pending = false;
         Ok(())
     })
 }
@@ -790,6 +812,162 @@ pub unsafe extern "C" fn tactile_sim_run(
                 .and_then(|f| f.stopped_within_ms)
                 .unwrap_or(-1.0),
         };
+        Ok(())
+    })
+}
+
+/// `tactile_controller_flight_log`'s `which`: the most recent steps.
+pub const TACTILE_FLIGHT_LOG_RECENT: u32 = 0;
+/// `tactile_controller_flight_log`'s `which`: the steps up to the last
+/// fault that stopped the robot (frozen then; empty if there was none).
+pub const TACTILE_FLIGHT_LOG_LAST_FAULT: u32 = 1;
+
+/// One command step in the flight log. Base frame, metres, seconds.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct tactile_flight_record {
+    /// The step's `now_ns`.
+    pub now_ns: u64,
+    /// The interval the step integrated over, s.
+    pub interval_s: f64,
+    /// Sequence number of the answer used (1 for the first fed); 0: none.
+    pub answer_seq: u64,
+    /// That answer's `capture_ns` (0 without one).
+    pub capture_ns: u64,
+    /// Non-zero when `policy_velocity` holds the policy's answer.
+    pub policy_valid: u32,
+    /// The policy's tool-frame velocity, m/s.
+    pub policy_velocity: [f64; 3],
+    /// The commanded velocity, m/s.
+    pub velocity: [f64; 3],
+    /// What was sent: `TACTILE_COMMAND_NONE`, `_VELOCITY`, `_DELTA_POSE`, `_STOP`.
+    pub sent: u32,
+    /// Its value: velocity (m/s) or displacement (m).
+    pub value: [f64; 3],
+    /// The commanded position after the step, m.
+    pub commanded_position: [f64; 3],
+    /// The position the host reported, m.
+    pub reported_position: [f64; 3],
+    /// `TACTILE_HOLD_*` of the step.
+    pub hold: u32,
+    /// How long the step took, microseconds.
+    pub step_us: f64,
+}
+
+fn hold_code(hold: Hold) -> u32 {
+    match hold {
+        Hold::None => TACTILE_HOLD_NONE,
+        Hold::Stale => TACTILE_HOLD_STALE,
+        Hold::Fault => TACTILE_HOLD_FAULT,
+        Hold::Stopped => TACTILE_HOLD_STOPPED,
+        Hold::Clock => TACTILE_HOLD_CLOCK,
+        Hold::Diverged => TACTILE_HOLD_DIVERGED,
+    }
+}
+
+impl From<&sdk::controller::FlightRecord> for tactile_flight_record {
+    fn from(r: &sdk::controller::FlightRecord) -> Self {
+        use sdk::controller::Sent;
+        tactile_flight_record {
+            now_ns: r.now_ns,
+            interval_s: r.interval_s,
+            answer_seq: r.answer_seq,
+            capture_ns: r.capture_ns,
+            policy_valid: u32::from(r.policy_tool.is_some()),
+            policy_velocity: r.policy_tool.unwrap_or([0.0; 3]),
+            velocity: r.velocity,
+            sent: match r.sent {
+                Sent::Nothing => TACTILE_COMMAND_NONE,
+                Sent::Velocity => TACTILE_COMMAND_VELOCITY,
+                Sent::DeltaPose => TACTILE_COMMAND_DELTA_POSE,
+                Sent::Stop => TACTILE_COMMAND_STOP,
+            },
+            value: r.value,
+            commanded_position: r.commanded_position,
+            reported_position: r.reported_position,
+            hold: hold_code(r.hold),
+            step_us: r.step_us,
+        }
+    }
+}
+
+/// Copies the flight log (`which`: `TACTILE_FLIGHT_LOG_RECENT` or
+/// `_LAST_FAULT`) into `records`: the newest `min(capacity, held)` steps,
+/// oldest first, `*written` of them. `record_size` is
+/// `sizeof(tactile_flight_record)` as the caller was compiled with (a
+/// larger one gets a zeroed tail). With `records` NULL and `capacity` 0,
+/// `*written` is the number held. The log keeps at least 2.5 s of steps at
+/// four times `robot.rate_hz`. Allocates nothing. Thread safety: the
+/// command thread (it takes the command side's lock).
+///
+/// # Safety
+/// `records` writable for `capacity * record_size` bytes (or NULL with
+/// `capacity` 0); `written` writable.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn tactile_controller_flight_log(
+    controller: *const tactile_controller,
+    which: u32,
+    records: *mut tactile_flight_record,
+    record_size: usize,
+    capacity: usize,
+    written: *mut usize,
+) -> tactile_status {
+    guard("tactile_controller_flight_log", || {
+        // SAFETY: live handle; command half locked below.
+        let c = unsafe { self::controller(controller.cast_mut()) }?;
+        // SAFETY: writable as documented.
+        let written = unsafe { out(written, "written") }?;
+        *written = 0;
+        let ours = std::mem::size_of::<tactile_flight_record>();
+        if record_size < ours {
+            return Err(Failure::new(
+                tactile_status::TACTILE_ERR_INVALID_ARGUMENT,
+                format!(
+                    "record_size {record_size} is below sizeof(tactile_flight_record) = {ours}"
+                ),
+            ));
+        }
+        let bytes = capacity.checked_mul(record_size).ok_or_else(|| {
+            Failure::new(
+                tactile_status::TACTILE_ERR_INVALID_ARGUMENT,
+                format!("capacity {capacity} x record_size {record_size} overflows"),
+            )
+        })?;
+        let side = c.command.lock().unwrap_or_else(|e| e.into_inner());
+        let log = match which {
+            TACTILE_FLIGHT_LOG_RECENT => Some(side.stage.flight_log()),
+            TACTILE_FLIGHT_LOG_LAST_FAULT => side.stage.fault_log().map(|(_, log)| log),
+            w => {
+                return Err(Failure::new(
+                    tactile_status::TACTILE_ERR_INVALID_ARGUMENT,
+                    format!("which {w} is not TACTILE_FLIGHT_LOG_RECENT/LAST_FAULT"),
+                ));
+            }
+        };
+        let held = log.map_or(0, |l| l.len());
+        if records.is_null() && capacity == 0 {
+            *written = held;
+            return Ok(());
+        }
+        // SAFETY: writable for `capacity * record_size` bytes as documented.
+        let out_bytes = unsafe { crate::args::slice_mut(records.cast::<u8>(), bytes, "records") }?;
+        let Some(log) = log else { return Ok(()) };
+        let n = held.min(capacity);
+        for (slot, r) in out_bytes
+            .chunks_exact_mut(record_size)
+            .zip(log.iter().skip(held - n))
+        {
+            slot.fill(0);
+            // SAFETY: `slot` holds at least `ours` writable bytes; the
+            // write does not assume alignment (the stride is the caller's).
+            unsafe {
+                std::ptr::write_unaligned(
+                    slot.as_mut_ptr().cast::<tactile_flight_record>(),
+                    tactile_flight_record::from(r),
+                );
+            }
+        }
+        *written = n;
         Ok(())
     })
 }

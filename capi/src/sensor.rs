@@ -89,6 +89,7 @@ pub unsafe extern "C" fn tactile_synthetic_new(
         let out_sensor = unsafe { out(out_sensor, "out") }?;
         *out_sensor = std::ptr::null_mut();
         let id = self::side(side)?;
+        sdk::frame::RgbImage::check_dims("synthetic image size", rows as usize, cols as usize)?;
         let sensor = SyntheticGelSlim::new(SyntheticConfig::with_size(
             id,
             seed,
@@ -193,6 +194,7 @@ pub unsafe extern "C" fn tactile_camera_open(
             // SAFETY: NUL-terminated as documented.
             CameraSource::Path(unsafe { string(path, "path") }?.into())
         };
+        sdk::frame::RgbImage::check_dims("camera image size", rows as usize, cols as usize)?;
         let config = CameraConfig {
             rows: rows as usize,
             cols: cols as usize,

@@ -57,7 +57,27 @@ pub struct RgbImage {
     data: Vec<u8>,
 }
 
+/// The largest image side the SDK takes, pixels. GelSlim 4.0 streams
+/// 640x480 (the shipped models take 320x427); 4096 leaves room for any
+/// camera a fingertip carries while keeping every buffer well inside memory.
+pub const MAX_IMAGE_SIDE: usize = 4096;
+
 impl RgbImage {
+    /// Checks image dimensions before anything is allocated for them:
+    /// both sides between 1 and [`MAX_IMAGE_SIDE`].
+    ///
+    /// Errors: [`crate::ErrorKind::InvalidArgument`] naming `what`.
+    pub fn check_dims(what: &'static str, rows: usize, cols: usize) -> Result<()> {
+        if (1..=MAX_IMAGE_SIDE).contains(&rows) && (1..=MAX_IMAGE_SIDE).contains(&cols) {
+            Ok(())
+        } else {
+            Err(Error::invalid(
+                what,
+                format!("{rows}x{cols}: each side must be 1 to {MAX_IMAGE_SIDE} pixels"),
+            ))
+        }
+    }
+
     /// A black image.
     pub fn new(rows: usize, cols: usize) -> Self {
         RgbImage {

@@ -48,8 +48,9 @@ impl SimEmbodiment {
                 ),
             ));
         }
-        // Enough room for every command in flight at the profile's rate.
-        let in_flight = (profile.latency_s * profile.robot.rate_hz).ceil() as usize + 8;
+        // Room for every command in flight at 16x the profile's rate (a
+        // host may step faster than it said).
+        let in_flight = (16.0 * profile.latency_s * profile.robot.rate_hz).ceil() as usize + 8;
         Ok(SimEmbodiment {
             time_s: 0.0,
             position: start,
@@ -108,10 +109,7 @@ impl SimEmbodiment {
                 break;
             }
             self.in_transit.pop_front();
-            match command {
-                Command::DeltaPose(d) => self.setpoint = ws.clamp(&(self.setpoint + d)),
-                Command::Velocity(v) => self.velocity_setpoint = v,
-            }
+            self.apply(command);
         }
         let limits = self.profile.robot.limits;
         let desired = match self.profile.viscous {
@@ -150,6 +148,17 @@ impl SimEmbodiment {
         }
         self.position = p;
         self.velocity = v;
+    }
+}
+
+impl SimEmbodiment {
+    /// A command arriving at the robot's controller.
+    fn apply(&mut self, command: Command) {
+        let ws = self.profile.robot.workspace;
+        match command {
+            Command::DeltaPose(d) => self.setpoint = ws.clamp(&(self.setpoint + d)),
+            Command::Velocity(v) => self.velocity_setpoint = v,
+        }
     }
 }
 
@@ -205,8 +214,12 @@ impl Embodiment for SimEmbodiment {
             });
         }
         if self.in_transit.len() == self.in_transit.capacity() {
-            // Cannot happen at the profile's rate; keep the newest if it does.
-            self.in_transit.pop_front();
+            // A host stepping more than 16x the rate: the oldest command
+            // takes effect early rather than being lost (a lost delta-pose
+            // would lose its displacement).
+            if let Some((_, oldest)) = self.in_transit.pop_front() {
+                self.apply(oldest);
+            }
         }
         self.in_transit
             .push_back((self.time_s + self.profile.latency_s, *command));

@@ -5,7 +5,8 @@
 use nalgebra::Vector3;
 
 use super::world::{Fault, FaultKind, RunLog, RunReport, World, WorldConfig};
-use tactile::controller::TactileCompliance;
+use tactile::controller::runner::{LoopClock, run_loop};
+use tactile::controller::{LatestValue, StepReport, TactileCompliance, TactileVelocity};
 use tactile::embodiment::Embodiment;
 use tactile::error::{Error, Result};
 use tactile::frame::{Frame, SensorId};
@@ -71,29 +72,14 @@ struct Twin {
     released: bool,
 }
 
-/// What the world's thread did.
-struct WorldOutcome {
-    frames: u64,
-    skipped: u64,
-    result: Result<()>,
-}
-
-/// Sets its flag when dropped (also while a panic unwinds).
-struct SetOnDrop<'a>(&'a std::sync::atomic::AtomicBool);
-
-impl Drop for SetOnDrop<'_> {
-    fn drop(&mut self) {
-        self.0.store(true, std::sync::atomic::Ordering::Relaxed);
-    }
-}
-
 /// Locks a mutex whose holder cannot leave it half-written (plain `Copy`
 /// data), poisoned or not.
 fn lock<T>(m: &std::sync::Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-/// Tares, runs both threads, and stops `robot` on every path.
+/// Tares, runs both threads ([`tactile::controller::runner::run_loop`]),
+/// and stops `robot` on every path.
 fn run_on<P: Policy>(
     world: &mut World,
     controller: &mut TactileCompliance<P>,
@@ -101,8 +87,6 @@ fn run_on<P: Policy>(
     robot: &mut dyn Embodiment,
     faults: &[Fault],
 ) -> Result<RunReport> {
-    use std::sync::atomic::{AtomicBool, Ordering};
-
     let (rows, cols) = (
         world.config().pipeline.image_rows,
         world.config().pipeline.image_cols,
@@ -128,15 +112,15 @@ fn run_on<P: Policy>(
     // so the first ticks command rest rather than hold stale until the
     // world's thread has rendered and perceived its first frame. (Before
     // the clock starts: the first inference is the slow, cold one.)
-    let latest = tactile::controller::LatestValue::new();
-    latest.publish(controller.perception.run(&pair));
+    let tare_answer = controller.perception.run(&pair);
     let rate_hz = robot.capabilities().rate_hz;
-    let period = std::time::Duration::from_secs_f64(1.0 / rate_hz);
     let t0_ns = world.time_ns();
     // World time is the monotonic clock less this, from here on; the
     // frames are stamped on it, and so are the command ticks.
-    let origin_ns = tactile::clock::monotonic_ns() - t0_ns;
-    let end_ns = t0_ns + (seconds * 1e9).round() as u64;
+    let clock = LoopClock {
+        origin_ns: tactile::clock::monotonic_ns() - t0_ns,
+        end_ns: t0_ns + (seconds * 1e9).round() as u64,
+    };
     let stale_from_s = faults
         .iter()
         .filter(|f| f.kind == FaultKind::StaleSensor)
@@ -144,7 +128,7 @@ fn run_on<P: Policy>(
         .reduce(f64::min);
     let mut log = RunLog::new(
         first.position,
-        period.as_secs_f64(),
+        1.0 / rate_hz,
         robot.workspace(),
         faults,
         (seconds * rate_hz) as usize + 2,
@@ -154,103 +138,61 @@ fn run_on<P: Policy>(
         human_force: world.human_force(),
         released: world.operator_released(),
     });
-    let done = AtomicBool::new(false);
-    let world_ended = AtomicBool::new(false);
     let TactileCompliance {
         perception,
         command,
         ..
     } = controller;
-    let (commanded, stopped, outcome, missed) = std::thread::scope(|scope| {
-        let world_thread = std::thread::Builder::new()
-            .name("tactile-world".into())
-            .spawn_scoped(scope, || {
-                // Tells the command loop the world is gone however this
-                // thread ends: done, an error, or a panic unwinding.
-                let _ended = SetOnDrop(&world_ended);
-                let mut frames = 0;
-                let mut skipped = 0;
-                let result = (|| -> Result<()> {
-                    let dt_ns = (world.config().physics_dt_s * 1e9).round() as u64;
-                    while !done.load(Ordering::Relaxed) {
-                        let now = tactile::clock::monotonic_ns() - origin_ns;
-                        let state = lock(&twin).state;
-                        while world.time_ns() + dt_ns <= now {
-                            world.step_following(&state)?;
-                        }
-                        {
-                            let mut t = lock(&twin);
-                            t.human_force = world.human_force();
-                            t.released = world.operator_released();
-                        }
-                        let t_s = (world.time_ns() - t0_ns) as f64 * 1e-9;
-                        let stale = stale_from_s.is_some_and(|at| t_s >= at);
-                        if world.time_ns() >= world.next_frame_ns() && !stale {
-                            skipped += world.skip_late_frames();
-                            world.read_frames(&mut pair)?;
-                            latest.publish(perception.run(&pair));
-                            frames += 1;
-                        } else {
-                            std::thread::sleep(std::time::Duration::from_nanos(dt_ns));
-                        }
-                    }
-                    Ok(())
-                })();
-                WorldOutcome {
-                    frames,
-                    skipped,
-                    result,
-                }
-            });
-        let mut runner = tactile::controller::runner::FixedRateRunner::new(period);
-        // The command loop; a panic in it (none is expected) still ends
-        // in the stop below.
-        let looped = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| -> Result<()> {
-            if world_thread.is_err() {
-                return Ok(());
-            }
-            while !world_ended.load(Ordering::Relaxed) {
-                let tick = runner.wait();
-                let now = tick.start_ns - origin_ns;
-                if now >= end_ns {
-                    break;
-                }
-                let report = command.step(latest.latest(), now, robot)?;
-                let state = robot.state()?;
-                let human_force = {
-                    let mut t = lock(&twin);
-                    t.state = state;
-                    t.human_force
-                };
-                let t_s = (now - t0_ns) as f64 * 1e-9;
-                log.command_tick(t_s, &report, &state.position, &human_force);
-            }
-            Ok(())
-        }));
-        // Stop first: the world's thread may be mid-frame for a while yet.
-        let stopped = command.stop(robot);
-        done.store(true, Ordering::Relaxed);
-        let commanded = looped.unwrap_or(Err(Error::Internal("the command loop panicked")));
-        let failed = |why| WorldOutcome {
-            frames: 0,
-            skipped: 0,
-            result: Err(Error::Internal(why)),
+    let mut frames = 0;
+    let mut skipped = 0;
+    let mut published_tare = false;
+    let dt_ns = (world.config().physics_dt_s * 1e9).round() as u64;
+    let never = std::sync::atomic::AtomicBool::new(false);
+    // The world's thread paces physics to the wall clock, renders the
+    // sensors when a frame is due and runs perception and the policy.
+    let perceive = |latest: &LatestValue<TactileVelocity>| -> Result<bool> {
+        if !published_tare {
+            latest.publish(tare_answer);
+            published_tare = true;
+        }
+        let now = clock.now_ns();
+        let state = lock(&twin).state;
+        while world.time_ns() + dt_ns <= now {
+            world.step_following(&state)?;
+        }
+        {
+            let mut t = lock(&twin);
+            t.human_force = world.human_force();
+            t.released = world.operator_released();
+        }
+        let t_s = (world.time_ns() - t0_ns) as f64 * 1e-9;
+        let stale = stale_from_s.is_some_and(|at| t_s >= at);
+        if world.time_ns() >= world.next_frame_ns() && !stale {
+            skipped += world.skip_late_frames();
+            world.read_frames(&mut pair)?;
+            latest.publish(perception.run(&pair));
+            frames += 1;
+        } else {
+            std::thread::sleep(std::time::Duration::from_nanos(dt_ns));
+        }
+        Ok(true)
+    };
+    // After each tick: the world follows the robot, the log records it.
+    let after_tick = |report: &StepReport, robot: &mut dyn Embodiment| -> Result<()> {
+        let state = robot.state()?;
+        let human_force = {
+            let mut t = lock(&twin);
+            t.state = state;
+            t.human_force
         };
-        let outcome = match world_thread {
-            Ok(handle) => handle
-                .join()
-                .unwrap_or(failed("the simulated world's thread panicked")),
-            Err(_) => failed("cannot start the simulated world's thread"),
-        };
-        (commanded, stopped, outcome, runner.missed_deadlines())
-    });
-    // A robot that may still be moving is the first thing to report.
-    stopped?;
-    commanded?;
-    outcome.result?;
-    log.frames = outcome.frames;
-    log.frames_skipped = outcome.skipped;
-    log.missed = missed;
+        let t_s = clock.now_ns().saturating_sub(t0_ns) as f64 * 1e-9;
+        log.command_tick(t_s, report, &state.position, &human_force);
+        Ok(())
+    };
+    let looped = run_loop(perceive, command, robot, clock, &never, after_tick)?;
+    log.frames = frames;
+    log.frames_skipped = skipped;
+    log.missed = looped.missed_deadlines;
     let released = lock(&twin).released;
     let last = robot.state()?.position;
     let name = robot.name().to_string();

@@ -516,11 +516,17 @@ impl RunLog {
     ) {
         let v = report.velocity;
         self.max_speed = self.max_speed.max(v.norm());
+        // The interval the tick integrated over (measured in real time).
+        let dt = if report.interval_s > 0.0 {
+            report.interval_s
+        } else {
+            self.dt_cmd
+        };
         if let Some(pv) = self.prev_v {
-            let a = (v - pv) / self.dt_cmd;
+            let a = (v - pv) / dt;
             self.max_accel = self.max_accel.max(a.norm());
             if let Some(pa) = self.prev_a {
-                self.max_jerk = self.max_jerk.max(((a - pa) / self.dt_cmd).norm());
+                self.max_jerk = self.max_jerk.max(((a - pa) / dt).norm());
             }
             self.prev_a = Some(a);
         }

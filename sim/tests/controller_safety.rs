@@ -228,18 +228,25 @@ fn a_ramp_to_zero_ends_at_exactly_zero() {
 }
 
 /// `ticks` panda ticks at 10 ms with a fresh `push` answer, except that
-/// tick `blip` sees one 70 ms old (frames came late); commanded velocities
-/// and holds. Fails if any tick commands motion against the push.
+/// no new frame arrives from tick `blip - 6` to `blip`, so tick `blip`
+/// sees an answer 61 ms old (frames came late); commanded velocities and
+/// holds. Fails if any tick commands motion against the push.
 fn stale_blip(push: f64, blip: u64, ticks: u64) -> Vec<(Vector3<f64>, Hold)> {
     let (mut stage, mut robot) = stage("panda");
     let t0 = 1_000_000_000u64;
     let log: Vec<_> = (0..ticks)
         .map(|k| {
             let now = t0 + k * 10_000_000;
-            let age = if k == blip { 70_000_000 } else { 1_000_000 };
+            // The newest frame is the one of tick `frame`, 1 ms before it.
+            let frame = if (blip - 6..=blip).contains(&k) {
+                blip - 6
+            } else {
+                k
+            };
+            let capture = t0 + frame * 10_000_000 - 1_000_000;
             let tool = Some(Vector3::new(push, 0.0, 0.0));
             let r = stage
-                .step(answer(tool, now - age, k + 1), now, &mut robot)
+                .step(answer(tool, capture, frame + 1), now, &mut robot)
                 .unwrap();
             robot.step(0.01, &Vector3::zeros());
             (r.velocity, r.hold)

@@ -356,6 +356,7 @@ struct feeder {
     tactile_controller *controller;
     const unsigned char *left, *right;
     int frames;
+    uint64_t capture_ns;
     int ok;
 };
 
@@ -365,11 +366,47 @@ static void *feeder_main(void *arg) {
     f->ok = 1;
     for (i = 0; i < f->frames; i++) {
         tactile_perception answer;
-        if (tactile_controller_feed(f->controller, f->left, f->right, IMAGE, 1000000000ull, &answer) != TACTILE_OK)
+        if (tactile_controller_feed(f->controller, f->left, f->right, IMAGE, f->capture_ns, &answer) != TACTILE_OK)
             f->ok = 0;
         if (!answer.valid) f->ok = 0;
     }
     return NULL;
+}
+
+/* The stale stop just made: the frozen log shows the last frame (fed at
+ * 1 s), the ramp and the stop, newest last; a short buffer gets the newest. */
+static void test_flight_log_of_the_stale_stop(tactile_controller *c, uint64_t last_moving_ns) {
+    tactile_flight_record records[64], small[2];
+    size_t held = 0, n = 0, i, stop = 0;
+    int ramp = 1;
+    CHECK_OK(tactile_controller_flight_log(c, TACTILE_FLIGHT_LOG_LAST_FAULT, NULL, sizeof records[0], 0, &held));
+    CHECK(held >= 5 && held <= 64);
+    CHECK_OK(tactile_controller_flight_log(c, TACTILE_FLIGHT_LOG_LAST_FAULT, records, sizeof records[0], 64, &n));
+    CHECK(n == held);
+    if (n < 2) return;
+    stop = n - 1;
+    CHECK(records[stop].sent == TACTILE_COMMAND_STOP && records[stop].hold == TACTILE_HOLD_STALE);
+    CHECK(records[0].capture_ns == 1000000000ull && records[0].answer_seq == 1 && records[0].policy_valid);
+    for (i = 0; i < n; i++) {
+        double speed = sqrt(records[i].velocity[0] * records[i].velocity[0] +
+                            records[i].velocity[1] * records[i].velocity[1] +
+                            records[i].velocity[2] * records[i].velocity[2]);
+        if (records[i].now_ns <= last_moving_ns) CHECK(records[i].hold == TACTILE_HOLD_NONE);
+        if (i > 0 && records[i].hold == TACTILE_HOLD_STALE && records[i - 1].hold == TACTILE_HOLD_STALE) {
+            double before = sqrt(records[i - 1].velocity[0] * records[i - 1].velocity[0] +
+                                 records[i - 1].velocity[1] * records[i - 1].velocity[1] +
+                                 records[i - 1].velocity[2] * records[i - 1].velocity[2]);
+            if (!(speed < before)) ramp = 0;
+        }
+        CHECK(records[i].interval_s > 0.0 && records[i].step_us >= 0.0);
+    }
+    CHECK(ramp);
+    CHECK(records[stop].velocity[0] == 0.0 && records[stop].velocity[1] == 0.0 && records[stop].velocity[2] == 0.0);
+    CHECK_OK(tactile_controller_flight_log(c, TACTILE_FLIGHT_LOG_LAST_FAULT, small, sizeof small[0], 2, &n));
+    CHECK(n == 2 && small[1].now_ns == records[stop].now_ns && small[0].now_ns == records[stop - 1].now_ns);
+    CHECK(tactile_controller_flight_log(c, TACTILE_FLIGHT_LOG_RECENT, small, sizeof small[0] - 1, 2, &n) ==
+          TACTILE_ERR_INVALID_ARGUMENT);
+    CHECK(tactile_controller_flight_log(c, 7, small, sizeof small[0], 2, &n) == TACTILE_ERR_INVALID_ARGUMENT);
 }
 
 static void test_controller_step(void) {
@@ -412,16 +449,36 @@ static void test_controller_step(void) {
         CHECK(isfinite(cmd.value[0]) && isfinite(cmd.velocity[0]));
     }
     CHECK(stopped && cmd.hold == TACTILE_HOLD_STALE);
-    /* Feeding from another thread while this one steps, as the header allows. */
-    feeder.controller = c, feeder.left = lc, feeder.right = rc, feeder.frames = 4;
+    test_flight_log_of_the_stale_stop(c, now + 3 * 10000000ull);
+    /* Feeding from another thread while this one steps, as the header allows
+     * (frames captured at the first of the steps' times). */
+    now += 40 * 10000000ull;
+    feeder.controller = c, feeder.left = lc, feeder.right = rc, feeder.frames = 4, feeder.capture_ns = now;
     CHECK(pthread_create(&thread, NULL, feeder_main, &feeder) == 0);
-    for (i = 0; i < 20; i++) CHECK_OK(tactile_controller_step(c, &state, now, &cmd));
+    for (i = 0; i < 20; i++) {
+        CHECK_OK(tactile_controller_step(c, &state, now + (uint64_t)i * 10000000ull, &cmd));
+        CHECK(cmd.hold == TACTILE_HOLD_NONE || cmd.hold == TACTILE_HOLD_STALE);
+    }
     pthread_join(thread, NULL);
     CHECK(feeder.ok);
-    /* Explicit stop holds until resumed; bad input is refused. */
+    now += 20 * 10000000ull;
+    /* Explicit stop: the next step says STOP, later ones hold until resumed. */
     CHECK_OK(tactile_controller_stop(c));
     CHECK_OK(tactile_controller_step(c, &state, now, &cmd));
-    CHECK(cmd.hold == TACTILE_HOLD_STOPPED);
+    CHECK(cmd.kind == TACTILE_COMMAND_STOP && cmd.hold == TACTILE_HOLD_STOPPED);
+    CHECK_OK(tactile_controller_step(c, &state, now + 10000000ull, &cmd));
+    CHECK(cmd.kind == TACTILE_COMMAND_NONE && cmd.hold == TACTILE_HOLD_STOPPED);
+    CHECK_OK(tactile_controller_resume(c));
+    /* A frame stamped 10 s after the step's clock stops the robot at once
+     * (it used to be fresh for ever) and holds until resumed. */
+    now += 20000000ull;
+    CHECK_OK(tactile_controller_feed(c, lc, rc, IMAGE, now + 10000000000ull, &answer));
+    CHECK_OK(tactile_controller_step(c, &state, now, &cmd));
+    CHECK(cmd.kind == TACTILE_COMMAND_STOP && cmd.hold == TACTILE_HOLD_CLOCK);
+    for (i = 1; i <= 100; i++) {
+        CHECK_OK(tactile_controller_step(c, &state, now + (uint64_t)i * 10000000ull, &cmd));
+        CHECK(cmd.kind == TACTILE_COMMAND_NONE && cmd.hold == TACTILE_HOLD_CLOCK);
+    }
     CHECK_OK(tactile_controller_resume(c));
     state.position[1] = NAN;
     CHECK(tactile_controller_step(c, &state, now, &cmd) == TACTILE_ERR_NON_FINITE);
@@ -430,6 +487,22 @@ static void test_controller_step(void) {
     tactile_controller_free(c);
     CHECK(tactile_controller_step(c, &state, now, &cmd) == TACTILE_ERR_INVALID_HANDLE);
     free(lb), free(lc), free(rb), free(rc);
+}
+
+/* Dimensions far beyond any camera return a status and allocate nothing
+ * (25000x25000 used to abort the process allocating 4 TB). */
+static void test_oversized_pipeline(void) {
+    tactile_pipeline_options opts;
+    tactile_pipeline *p = (tactile_pipeline *)&opts;
+    unsigned sides[][2] = {{25000, 25000}, {4097, 427}, {2000, 2000}, {0, 427}};
+    size_t i;
+    for (i = 0; i < sizeof sides / sizeof sides[0]; i++) {
+        CHECK_OK(tactile_pipeline_options_default(&opts));
+        opts.image_rows = sides[i][0], opts.image_cols = sides[i][1];
+        opts.representation = TACTILE_REPRESENTATION_HHD;
+        CHECK(tactile_pipeline_new(&opts, &p) == TACTILE_ERR_INVALID_ARGUMENT);
+        CHECK(p == NULL);
+    }
 }
 
 static void test_synthetic_and_sim(void) {
@@ -531,6 +604,7 @@ int main(int argc, char **argv) {
     test_policy();
     test_shipped_model_pipeline();
     test_controller_step();
+    test_oversized_pipeline();
     test_synthetic_and_sim();
     test_record_replay();
     if (failures) {

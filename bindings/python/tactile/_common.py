@@ -121,3 +121,15 @@ def vector(value, length, name):
     if array.shape != (length,):
         raise ValueError(f"{name} must have {length} values, got {np.asarray(value).size}")
     return (ctypes.c_double * length)(*array)
+
+
+def monotonic_stamp(value, name):
+    """A time stamp in nanoseconds of the host's monotonic clock, checked:
+    ctypes would turn -1 into 2**64 - 1 (a frame from the far future) and
+    silently truncate a float."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name} must be an int (nanoseconds, time.monotonic_ns()), got {type(value).__name__}")
+    value = int(value)
+    if not 0 <= value <= 2**63 - 1:
+        raise ValueError(f"{name} = {value} is not a monotonic-clock stamp (0 to 2**63 - 1 ns)")
+    return value

@@ -32,7 +32,8 @@ REPRESENTATION_FROM_MODEL = 0
 REPRESENTATIONS = {"hhd": 3, "sf": 1, "tac": 2}
 SIDES = {"left": 0, "right": 1}
 COMMAND_KINDS = {0: "none", 1: "velocity", 2: "delta_pose", 3: "stop"}
-HOLDS = {0: "none", 1: "stale", 2: "fault", 3: "stopped"}
+HOLDS = {0: "none", 1: "stale", 2: "fault", 3: "stopped", 4: "clock", 5: "diverged"}
+FLIGHT_LOGS = {"recent": 0, "last_fault": 1}
 STATUS_OK = 0
 STATUS_INVALID_ARGUMENT = 1
 STATUS_INVALID_HANDLE = 3
@@ -115,6 +116,24 @@ class Command(ctypes.Structure):
     ]
 
 
+class FlightRecord(ctypes.Structure):
+    _fields_ = [
+        ("now_ns", ctypes.c_uint64),
+        ("interval_s", ctypes.c_double),
+        ("answer_seq", ctypes.c_uint64),
+        ("capture_ns", ctypes.c_uint64),
+        ("policy_valid", ctypes.c_uint32),
+        ("policy_velocity", ctypes.c_double * 3),
+        ("velocity", ctypes.c_double * 3),
+        ("sent", ctypes.c_uint32),
+        ("value", ctypes.c_double * 3),
+        ("commanded_position", ctypes.c_double * 3),
+        ("reported_position", ctypes.c_double * 3),
+        ("hold", ctypes.c_uint32),
+        ("step_us", ctypes.c_double),
+    ]
+
+
 class SimOptions(ctypes.Structure):
     _fields_ = [
         ("struct_size", ctypes.c_uint32),
@@ -167,6 +186,7 @@ STRUCTS = {
     "tactile_perception": Perception,
     "tactile_robot_state": RobotState,
     "tactile_command": Command,
+    "tactile_flight_record": FlightRecord,
     "tactile_sim_options": SimOptions,
     "tactile_sim_report": SimReport,
     "tactile_policy_options": PolicyOptions,
@@ -205,6 +225,11 @@ PROTOTYPES = {
     "tactile_controller_step": (c_status, [controller_p, P(RobotState), ctypes.c_uint64, P(Command)]),
     "tactile_controller_stop": (c_status, [controller_p]),
     "tactile_controller_resume": (c_status, [controller_p]),
+    "tactile_controller_flight_log": (
+        c_status,
+        [controller_p, ctypes.c_uint32, P(FlightRecord), ctypes.c_size_t, ctypes.c_size_t,
+         P(ctypes.c_size_t)],
+    ),
     "tactile_sim_options_default": (c_status, [P(SimOptions)]),
     "tactile_sim_run": (c_status, [P(SimOptions), policy_p, P(SimReport)]),
     "tactile_pipeline_options_default": (c_status, [P(PipelineOptions)]),

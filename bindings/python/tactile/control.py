@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _native
-from ._common import Owned, choice, image_pointer, vector
+from ._common import Owned, choice, image_pointer, monotonic_stamp, vector
 from .errors import check
 
 _ROBOT_VECTORS = {"workspace_min": 3, "workspace_max": 3, "tool_to_base": 9}
@@ -110,10 +110,13 @@ class Controller(Owned):
             check(_native.lib().tactile_controller_tare(self._live(), left_p, right_p, left.nbytes))
 
     def feed(self, left, right, capture_ns):
-        """Perception and the policy on a pair captured at `capture_ns`
-        (the clock step() is given): (valid, tool-frame velocity in m/s).
+        """Perception and the policy on a pair captured at `capture_ns`:
+        nanoseconds of the host's monotonic clock (time.monotonic_ns(), the
+        clock step() is given; an int from 0 to 2**63 - 1, else ValueError).
+        Returns (valid, tool-frame velocity in m/s).
         An invalid answer is not raised: the command side ramps to zero,
         and `last_perception_error` names what failed."""
+        capture_ns = monotonic_stamp(capture_ns, "capture_ns")
         left, left_p = image_pointer(left, *self.image_shape[:2], "left")
         right, right_p = image_pointer(right, *self.image_shape[:2], "right")
         with self._perception_lock:
@@ -127,9 +130,13 @@ class Controller(Owned):
             return valid, np.array(answer.velocity[:])
 
     def step(self, position, velocity, now_ns):
-        """One command tick at `now_ns` with the robot's measured position
-        (m) and velocity (m/s), base frame: the Command to send. Call at
-        `rate_hz`."""
+        """One command tick at `now_ns` (time.monotonic_ns(): the clock of
+        feed()'s capture_ns) with the robot's measured position (m) and
+        velocity (m/s), base frame: the Command to send. Call at about
+        `rate_hz`: each step integrates over the measured time since the one
+        before. A capture time after now_ns, or earlier than the previous
+        one, holds "clock" (stopped until resume())."""
+        now_ns = monotonic_stamp(now_ns, "now_ns")
         with self._lock:
             state, command = self._state, self._command
             state.position = vector(position, 3, "position")
@@ -151,9 +158,41 @@ class Controller(Owned):
             check(_native.lib().tactile_controller_stop(self._live()))
 
     def resume(self):
-        """Clears a stop; the next step() starts from the robot's reported position."""
+        """Clears a stop or a latched fault ("clock", "diverged"); the next
+        step() starts afresh from the robot's reported position."""
         with self._lock:
             check(_native.lib().tactile_controller_resume(self._live()))
+
+    def flight_log(self, which="recent"):
+        """The last steps, oldest first, as a list of dicts (at least 2.5 s
+        at four times rate_hz). which="last_fault": the log frozen when a
+        fault last stopped the robot ([] if none did)."""
+        code = choice("which", which, _native.FLIGHT_LOGS)
+        lib = _native.lib()
+        with self._lock:
+            held = ctypes.c_size_t()
+            size = ctypes.sizeof(_native.FlightRecord)
+            check(lib.tactile_controller_flight_log(self._live(), code, None, size, 0, ctypes.byref(held)))
+            records = (_native.FlightRecord * max(held.value, 1))()
+            check(lib.tactile_controller_flight_log(self._live(), code, records, size, held.value,
+                                                    ctypes.byref(held)))
+        return [
+            {
+                "now_ns": r.now_ns,
+                "interval_s": r.interval_s,
+                "answer_seq": r.answer_seq,
+                "capture_ns": r.capture_ns,
+                "policy_velocity": list(r.policy_velocity) if r.policy_valid else None,
+                "velocity": list(r.velocity),
+                "sent": _native.COMMAND_KINDS[r.sent],
+                "value": list(r.value),
+                "commanded_position": list(r.commanded_position),
+                "reported_position": list(r.reported_position),
+                "hold": _native.HOLDS[r.hold],
+                "step_us": r.step_us,
+            }
+            for r in records[: held.value]
+        ]
 
     def close(self):
         """Frees the controller and the policy it owns; calling it again does nothing."""

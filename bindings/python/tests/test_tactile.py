@@ -509,9 +509,11 @@ def test_feeding_on_one_thread_while_stepping_on_another(fixtures):
         feeder = threading.Thread(target=lambda: answers.extend(
             controller.feed(images["left", "current"], images["right", "current"], now) for _ in range(4)))
         feeder.start()
-        commands = [controller.step([0.55, 0.0, 0.40], np.zeros(3), now) for _ in range(20)]
+        # Steps 1 ms apart (10x the robot's rate: time is measured), all
+        # within 60 ms of the frames' capture.
+        commands = [controller.step([0.55, 0.0, 0.40], np.zeros(3), now + i * 1_000_000) for i in range(20)]
         feeder.join()
-        after = controller.step([0.55, 0.0, 0.40], np.zeros(3), now)
+        after = controller.step([0.55, 0.0, 0.40], np.zeros(3), now + 20_000_000)
     assert [valid for valid, _ in answers] == [True] * 4
     # Until the first answer lands: one stop (the robot is held), then
     # nothing to send; from then on the lbr_med's delta poses, following
@@ -521,6 +523,43 @@ def test_feeding_on_one_thread_while_stepping_on_another(fixtures):
     assert kinds == (["stop"] + ["none"] * (waiting - 1) if waiting else []) + ["delta_pose"] * (20 - waiting), kinds
     assert all((c.hold == "none") == (c.kind == "delta_pose") for c in commands), [(c.kind, c.hold) for c in commands]
     assert after.kind == "delta_pose" and after.hold == "none" and np.abs(after.value).sum() > 0
+
+
+def test_stamps_are_checked_and_a_frame_from_the_future_stops_the_robot(fixtures):
+    images = fixtures.pair("pair01")
+    now = 1_000_000_000
+    left, right = images["left", "current"], images["right", "current"]
+    with tactile.Controller(tactile.Policy.load(fixtures.model), robot="lbr_med") as controller:
+        controller.tare(images["left", "base"], images["right", "base"])
+        # ctypes would have made -1 into 2**64 - 1, a frame fresh for ever.
+        for bad in (-1, 2**64 - 1, 2**63):
+            with pytest.raises(ValueError, match="capture_ns"):
+                controller.feed(left, right, bad)
+            with pytest.raises(ValueError, match="now_ns"):
+                controller.step([0.55, 0.0, 0.40], np.zeros(3), bad)
+        for bad in (1.5e9, "1000000000", True):
+            with pytest.raises(TypeError, match="capture_ns must be an int"):
+                controller.feed(left, right, bad)
+        controller.feed(left, right, now)
+        moving = [controller.step([0.55, 0.0, 0.40], np.zeros(3), now + i * 10_000_000) for i in range(4)]
+        assert [c.hold for c in moving] == ["none"] * 4
+        # Frames stamped 10 s ahead of the step's clock: stopped at once, held.
+        controller.feed(left, right, now + 10_000_000_000)
+        first = controller.step([0.55, 0.0, 0.40], np.zeros(3), now + 40_000_000)
+        held = [controller.step([0.55, 0.0, 0.40], np.zeros(3), now + i * 10_000_000) for i in range(5, 105)]
+        assert (first.kind, first.hold) == ("stop", "clock")
+        assert {(c.kind, c.hold) for c in held} == {("none", "clock")}
+        log = controller.flight_log("last_fault")
+        assert log[-1]["sent"] == "stop" and log[-1]["hold"] == "clock"
+        assert log[-1]["capture_ns"] == now + 10_000_000_000 and log[-1]["now_ns"] == now + 40_000_000
+        assert [r["hold"] for r in log[-5:-1]] == ["none"] * 4 and log[0]["answer_seq"] == 1
+        recent = controller.flight_log()
+        assert len(recent) == 105 and recent[-1]["now_ns"] == now + 104 * 10_000_000
+        with pytest.raises(ValueError, match="which"):
+            controller.flight_log("everything")
+        controller.resume()
+        controller.feed(left, right, now + 1_100_000_000)
+        assert controller.step([0.55, 0.0, 0.40], np.zeros(3), now + 1_105_000_000).hold == "none"
 
 
 def test_the_controller_takes_over_the_policy(fixtures):

@@ -12,11 +12,13 @@
 //! tests); a threaded application runs each stage in its own loop and
 //! shares a [`LatestValue`] between them, as [`runner`] does.
 
+mod flight;
 mod latest;
 pub mod runner;
 mod shaping;
 mod telemetry;
 
+pub use flight::{FlightLog, FlightRecord, Sent};
 pub use latest::{LatestValue, Published};
 pub use shaping::{Hold, ShapingConfig, VelocityShaper};
 pub use telemetry::{LatencyRecord, Stats, Telemetry, TelemetryReport};
@@ -150,18 +152,45 @@ pub struct StepReport {
     pub hold: Hold,
     /// Whether this tick sent the embodiment a stop.
     pub stopped_robot: bool,
+    /// The interval this tick integrated over, s: the measured time since
+    /// the tick before, or the nominal period on a fresh start.
+    pub interval_s: f64,
 }
 
+/// The flight log keeps this many seconds of steps at this many times the
+/// configured rate (a host may step faster than it said).
+const FLIGHT_LOG_SECONDS: f64 = 2.5;
+const FLIGHT_LOG_RATE_FACTOR: f64 = 4.0;
+
 /// Shaping and commanding, at the robot's rate.
+///
+/// Time is measured, not assumed: each tick integrates over the interval
+/// since the tick before (a tick after more than
+/// [`ShapingConfig::max_step_interval_s`] is a fresh start from the
+/// reported position), so the limits hold per second of real time whatever
+/// the host's calling pattern. Every tick reads the robot's state: a
+/// velocity robot's walls and box guard act on its reported position; a
+/// delta-pose robot's commanded set-point must stay within
+/// [`ShapingConfig::max_tracking_error_m`] of it.
 pub struct CommandStage {
     shaper: VelocityShaper,
     capabilities: Capabilities,
     workspace: WorkspaceBox,
     tool_to_base: Rotation3<f64>,
+    /// The commanded position (delta-pose: the set-point).
     position: Vector3<f64>,
-    stop_requested: bool,
+    /// A hold that stays until [`CommandStage::resume`].
+    latched: Option<Hold>,
     /// The robot has been sent a stop for the current hold.
     robot_stopped: bool,
+    /// Time of the tick before, the host's clock.
+    last_now_ns: Option<u64>,
+    /// Newest answer seen: sequence number and its frames' capture time.
+    last_seq: u64,
+    last_capture_ns: u64,
+    flight: FlightLog,
+    fault_log: FlightLog,
+    fault_hold: Option<Hold>,
     command_us: LatencyRecord,
     ticks: u64,
 }
@@ -177,20 +206,29 @@ impl CommandStage {
             ));
         }
         let state = embodiment.state()?;
+        let slots = (FLIGHT_LOG_SECONDS * FLIGHT_LOG_RATE_FACTOR * capabilities.rate_hz)
+            .ceil()
+            .clamp(256.0, 65_536.0) as usize;
         Ok(CommandStage {
             shaper: VelocityShaper::new(shaping, &capabilities.limits)?,
             workspace: embodiment.workspace(),
             tool_to_base: state.tool_to_base,
             position: state.position,
             capabilities,
-            stop_requested: false,
+            latched: None,
             robot_stopped: false,
+            last_now_ns: None,
+            last_seq: 0,
+            last_capture_ns: 0,
+            flight: FlightLog::new(slots),
+            fault_log: FlightLog::new(slots),
+            fault_hold: None,
             command_us: LatencyRecord::new(4096),
             ticks: 0,
         })
     }
 
-    /// The command period, s.
+    /// The nominal command period, s.
     pub fn period_s(&self) -> f64 {
         1.0 / self.capabilities.rate_hz
     }
@@ -210,17 +248,65 @@ impl CommandStage {
         &self.command_us
     }
 
-    /// Takes `position` as the commanded position (a host that owns the
-    /// robot's loop tells the stage where the robot is before the first
-    /// step, or after moving it by other means).
+    /// The last steps, oldest first (at least 2.5 s at four times the
+    /// configured rate).
+    pub fn flight_log(&self) -> &FlightLog {
+        &self.flight
+    }
+
+    /// The flight log as it was when a fault last stopped the robot (a
+    /// hold other than a requested stop, or an error), and that hold
+    /// (`Hold::None` for an error). Kept until the next fault.
+    pub fn fault_log(&self) -> Option<(Hold, &FlightLog)> {
+        self.fault_hold.map(|h| (h, &self.fault_log))
+    }
+
+    /// The hold that stays until [`CommandStage::resume`], if any.
+    pub fn latched(&self) -> Option<Hold> {
+        self.latched
+    }
+
+    /// Takes `position` as the commanded position (a host that moved the
+    /// robot by other means). The next tick starts afresh from the
+    /// robot's reported position anyway.
     pub fn sync_position(&mut self, position: Vector3<f64>) {
         self.position = position;
+        self.last_now_ns = None;
     }
 
     /// Asks for a stop: the robot is stopped at once and stays stopped
     /// until [`CommandStage::resume`].
+    ///
+    /// The flight log records it as a step at the last step's time.
     pub fn stop(&mut self, embodiment: &mut dyn Embodiment) -> Result<()> {
-        self.stop_requested = true;
+        self.latched = Some(Hold::Stopped);
+        let result = self.halt(embodiment);
+        let reported = embodiment.state().map(|s| s.position.into());
+        self.flight.push(FlightRecord {
+            now_ns: self.last_now_ns.unwrap_or(0),
+            sent: Sent::Stop,
+            hold: Hold::Stopped,
+            commanded_position: self.position.into(),
+            reported_position: reported.unwrap_or(self.position.into()),
+            ..FlightRecord::EMPTY
+        });
+        result
+    }
+
+    /// Clears a requested stop or a latched fault; the next tick starts
+    /// afresh from the robot's reported position.
+    pub fn resume(&mut self, embodiment: &mut dyn Embodiment) -> Result<()> {
+        self.position = embodiment.state()?.position;
+        self.latched = None;
+        self.robot_stopped = false;
+        self.last_now_ns = None;
+        self.last_seq = 0;
+        self.last_capture_ns = 0;
+        Ok(())
+    }
+
+    /// Sends a stop, forgets motion, takes the reported position.
+    fn halt(&mut self, embodiment: &mut dyn Embodiment) -> Result<()> {
         self.shaper.reset();
         self.robot_stopped = true;
         let result = embodiment.stop();
@@ -230,19 +316,21 @@ impl CommandStage {
         result
     }
 
-    /// Clears a requested stop.
-    pub fn resume(&mut self, embodiment: &mut dyn Embodiment) -> Result<()> {
-        self.stop_requested = false;
-        self.robot_stopped = false;
-        self.position = embodiment.state()?.position;
-        Ok(())
+    fn latch(&mut self, hold: Hold) {
+        if self.latched.is_none() {
+            self.latched = Some(hold);
+        }
     }
 
-    /// One tick at time `now_ns` (the clock of the frames' timestamps) with
-    /// the newest policy answer.
+    /// One tick at time `now_ns` with the newest policy answer. `now_ns`
+    /// is on the clock of the frames' capture times (the host's monotonic
+    /// clock): a capture after `now_ns` (beyond the tolerance) or before
+    /// the previous answer's is [`Hold::Clock`].
     ///
-    /// Errors: the embodiment refused the command; the robot is then
-    /// sent a stop before the error is returned.
+    /// Errors: the embodiment's state cannot be read or it refused the
+    /// command; the robot is then sent a stop before the error is
+    /// returned (and the flight log is frozen, see
+    /// [`CommandStage::fault_log`]).
     pub fn step(
         &mut self,
         latest: Option<Published<TactileVelocity>>,
@@ -250,27 +338,138 @@ impl CommandStage {
         embodiment: &mut dyn Embodiment,
     ) -> Result<StepReport> {
         let t0 = Instant::now();
-        let stale_ns = (self.shaper.config().stale_after_s * 1e9) as u64;
-        let (target, hold) = if self.stop_requested {
-            (None, Hold::Stopped)
-        } else {
-            match latest {
-                None => (None, Hold::Stale),
-                Some(p) if now_ns.saturating_sub(p.value.capture_ns) > stale_ns => {
-                    (None, Hold::Stale)
-                }
-                Some(p) => match p.value.tool {
-                    Some(v) if v.iter().all(|x| x.is_finite()) => {
-                        (Some(self.tool_to_base * v), Hold::None)
-                    }
-                    _ => (None, Hold::Fault),
-                },
+        let mut record = FlightRecord {
+            now_ns,
+            ..FlightRecord::EMPTY
+        };
+        let result = self.tick(latest, now_ns, embodiment, &mut record);
+        let step_us = t0.elapsed().as_secs_f64() * 1e6;
+        record.step_us = step_us;
+        self.flight.push(record);
+        let fault = match &result {
+            Err(_) => Some(Hold::None),
+            Ok(r) if r.stopped_robot && r.hold != Hold::Stopped => Some(r.hold),
+            Ok(_) => None,
+        };
+        if fault.is_some() {
+            self.fault_log.copy_from(&self.flight);
+            self.fault_hold = fault;
+        }
+        if result.is_ok() {
+            self.ticks += 1;
+            self.command_us.record(step_us);
+        }
+        result
+    }
+
+    fn tick(
+        &mut self,
+        latest: Option<Published<TactileVelocity>>,
+        now_ns: u64,
+        embodiment: &mut dyn Embodiment,
+        record: &mut FlightRecord,
+    ) -> Result<StepReport> {
+        let state = match embodiment.state() {
+            Ok(state) => state,
+            Err(e) => {
+                let _ = self.halt(embodiment);
+                record.sent = Sent::Stop;
+                return Err(e);
             }
+        };
+        record.reported_position = state.position.into();
+        let config = *self.shaper.config();
+        let kind = self.capabilities.kind;
+        // The measured interval; a first tick or one after a long gap is
+        // a fresh start from where the robot is.
+        let (dt, fresh) = match self.last_now_ns {
+            None => (self.period_s(), true),
+            Some(last) if now_ns < last => {
+                self.latch(Hold::Clock);
+                (0.0, false)
+            }
+            Some(last) => {
+                let gap = (now_ns - last) as f64 * 1e-9;
+                if gap > config.max_step_interval_s {
+                    (self.period_s(), true)
+                } else {
+                    (gap, false)
+                }
+            }
+        };
+        self.last_now_ns = Some(self.last_now_ns.map_or(now_ns, |l| l.max(now_ns)));
+        record.interval_s = dt;
+        if fresh {
+            self.position = state.position;
+            self.shaper.restart(match kind {
+                CommandKind::Velocity => state.velocity,
+                CommandKind::DeltaPose => Vector3::zeros(),
+            });
+        }
+        // Where the robot's set-point is now. A velocity robot held the
+        // last tick's velocity over the interval just measured (its
+        // reported position trails that by its own lag, so the walls act on
+        // this one, which leads); a delta-pose robot's is the sum of the
+        // displacements sent. A stopped robot holds its set-point where it
+        // is. Either is checked against the reported position.
+        if self.robot_stopped {
+            self.position = state.position;
+        } else {
+            if kind == CommandKind::Velocity && !fresh {
+                self.position += self.shaper.velocity() * dt;
+            }
+            if (self.position - state.position).norm() > config.max_tracking_error_m {
+                self.latch(Hold::Diverged);
+            }
+        }
+        // One clock: frames are never from the future, never go back.
+        let tolerance_ns = (config.clock_tolerance_s * 1e9) as u64;
+        if let Some(p) = latest {
+            if p.seq != self.last_seq {
+                if self.last_seq != 0 && p.value.capture_ns < self.last_capture_ns {
+                    self.latch(Hold::Clock);
+                }
+                self.last_seq = p.seq;
+                self.last_capture_ns = self.last_capture_ns.max(p.value.capture_ns);
+            }
+            if p.value.capture_ns > now_ns.saturating_add(tolerance_ns) {
+                self.latch(Hold::Clock);
+            }
+            record.answer_seq = p.seq;
+            record.capture_ns = p.value.capture_ns;
+            record.policy_tool = p.value.tool.map(Into::into);
+        }
+        if let Some(hold) = self.latched {
+            // Stop at once; hold until resumed.
+            let stopped_robot = !self.robot_stopped;
+            if stopped_robot {
+                record.sent = Sent::Stop;
+                self.halt(embodiment)?;
+            }
+            record.hold = hold;
+            record.commanded_position = self.position.into();
+            return Ok(StepReport {
+                velocity: Vector3::zeros(),
+                position: self.position,
+                hold,
+                stopped_robot,
+                interval_s: dt,
+            });
+        }
+        let stale_ns = (config.stale_after_s * 1e9) as u64;
+        let (target, hold) = match latest {
+            None => (None, Hold::Stale),
+            Some(p) if now_ns.saturating_sub(p.value.capture_ns) > stale_ns => (None, Hold::Stale),
+            Some(p) => match p.value.tool {
+                Some(v) if v.iter().all(|x| x.is_finite()) => {
+                    (Some(self.tool_to_base * v), Hold::None)
+                }
+                _ => (None, Hold::Fault),
+            },
         };
         if hold == Hold::None {
             self.robot_stopped = false;
         }
-        let dt = self.period_s();
         let v = self
             .shaper
             .step(target, dt, &self.position, &self.workspace);
@@ -278,36 +477,46 @@ impl CommandStage {
         let sent = if hold != Hold::None && v == Vector3::zeros() {
             if !self.robot_stopped {
                 // Ramped down: hold the robot where it is.
-                self.robot_stopped = true;
                 stopped_robot = true;
-                let r = embodiment.stop();
-                if let Ok(state) = embodiment.state() {
-                    self.position = state.position;
-                }
-                r
+                record.sent = Sent::Stop;
+                self.halt(embodiment)
             } else {
                 Ok(())
             }
         } else {
-            let command = match self.capabilities.kind {
+            let command = match kind {
                 CommandKind::Velocity => Command::Velocity(v),
                 CommandKind::DeltaPose => Command::DeltaPose(v * dt),
             };
-            self.position += v * dt;
+            (record.sent, record.value) = match command {
+                Command::Velocity(v) => (Sent::Velocity, v.into()),
+                Command::DeltaPose(d) => (Sent::DeltaPose, d.into()),
+            };
+            if kind == CommandKind::DeltaPose {
+                self.position += v * dt;
+            }
             embodiment.command(&command)
         };
+        *record = record.with_velocity(&v);
+        record.hold = hold;
+        record.commanded_position = self.position.into();
         if let Err(e) = sent {
-            self.shaper.reset();
-            let _ = embodiment.stop();
+            let _ = self.halt(embodiment);
+            record.sent = Sent::Stop;
             return Err(e);
         }
-        self.ticks += 1;
-        self.command_us.record(t0.elapsed().as_secs_f64() * 1e6);
+        // A velocity robot's set-point after the next interval, if it is
+        // as long as this one.
+        let position = match kind {
+            CommandKind::Velocity => self.position + v * dt,
+            CommandKind::DeltaPose => self.position,
+        };
         Ok(StepReport {
             velocity: v,
-            position: self.position,
+            position,
             hold,
             stopped_robot,
+            interval_s: dt,
         })
     }
 }

@@ -128,16 +128,155 @@ pub struct RealtimeReport {
     pub telemetry: super::TelemetryReport,
 }
 
+/// What [`run_loop`]'s command side did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LoopReport {
+    /// Ticks run by this loop.
+    pub ticks: u64,
+    /// Deadlines missed.
+    pub missed_deadlines: u64,
+    /// Ticks holding at zero.
+    pub held_ticks: u64,
+}
+
+/// The clock of a [`run_loop`]: step times are the monotonic clock less
+/// `origin_ns` (the clock the frames are stamped on), and the loop ends
+/// at `end_ns` on it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LoopClock {
+    /// Subtracted from [`monotonic_ns`] (0: the frames are stamped on it).
+    pub origin_ns: u64,
+    /// The loop's end, on the loop's clock.
+    pub end_ns: u64,
+}
+
+impl LoopClock {
+    /// Now, on the loop's clock.
+    pub fn now_ns(&self) -> u64 {
+        monotonic_ns().saturating_sub(self.origin_ns)
+    }
+}
+
+/// Sets its flag when dropped (also while a panic unwinds).
+struct SetOnDrop<'a>(&'a std::sync::atomic::AtomicBool);
+
+impl Drop for SetOnDrop<'_> {
+    fn drop(&mut self) {
+        self.0.store(true, std::sync::atomic::Ordering::Release);
+    }
+}
+
+fn panicked(what: &'static str) -> crate::error::Error {
+    crate::error::Error::Internal(what)
+}
+
+/// The one two-rate control loop every real-time caller runs.
+///
+/// A perception thread calls `perceive` until it returns `Ok(false)`, an
+/// error or panics (it publishes its answers into the slot it is given);
+/// this thread runs `command` at the robot's rate on absolute deadlines
+/// with the newest answer, and calls `after_tick` after each tick. The loop
+/// ends at the clock's end, when `stop` is set (Ctrl-C), when the
+/// perception thread ends for any reason, or on the first error or panic
+/// of a tick.
+///
+/// On every exit path the robot is sent a stop first (also when the
+/// perception thread could not start, or panicked), then the perception
+/// thread is told to end and joined, then the first failure is returned:
+/// the command side's, else the stop's, else the perception side's.
+///
+/// Errors: whatever a tick, the stop or `perceive` returned;
+/// [`crate::error::Error::Internal`] for a panic or a thread that did not
+/// start.
+pub fn run_loop<F, A>(
+    mut perceive: F,
+    command: &mut super::CommandStage,
+    embodiment: &mut dyn crate::embodiment::Embodiment,
+    clock: LoopClock,
+    stop: &std::sync::atomic::AtomicBool,
+    mut after_tick: A,
+) -> crate::error::Result<LoopReport>
+where
+    F: FnMut(&super::LatestValue<super::TactileVelocity>) -> crate::error::Result<bool> + Send,
+    A: FnMut(
+        &super::StepReport,
+        &mut dyn crate::embodiment::Embodiment,
+    ) -> crate::error::Result<()>,
+{
+    use std::panic::{AssertUnwindSafe, catch_unwind};
+    use std::sync::atomic::{AtomicBool, Ordering};
+
+    let latest = super::LatestValue::new();
+    let done = AtomicBool::new(false);
+    let perception_ended = AtomicBool::new(false);
+    let period = Duration::from_secs_f64(command.period_s());
+    let ticks_before = command.ticks();
+    std::thread::scope(|scope| {
+        let perception_thread = std::thread::Builder::new()
+            .name("tactile-perceive".into())
+            .spawn_scoped(scope, || {
+                let _ended = SetOnDrop(&perception_ended);
+                while !done.load(Ordering::Acquire) {
+                    if !perceive(&latest)? {
+                        break;
+                    }
+                }
+                Ok(())
+            });
+        let mut runner = FixedRateRunner::new(period);
+        let mut held = 0u64;
+        let commanded = catch_unwind(AssertUnwindSafe(|| -> crate::error::Result<()> {
+            if perception_thread.is_err() {
+                return Ok(());
+            }
+            while !stop.load(Ordering::Relaxed) && !perception_ended.load(Ordering::Acquire) {
+                runner.wait();
+                // The answer before the time: a frame published in between
+                // is never "from the future".
+                let answer = latest.latest();
+                let now = clock.now_ns();
+                if now >= clock.end_ns {
+                    break;
+                }
+                let report = command.step(answer, now, embodiment)?;
+                held += u64::from(report.hold != super::Hold::None);
+                after_tick(&report, embodiment)?;
+            }
+            Ok(())
+        }))
+        .unwrap_or_else(|_| Err(panicked("a command tick panicked")));
+        // Stop first: the perception thread may be mid-frame for a while.
+        let stopped = catch_unwind(AssertUnwindSafe(|| command.stop(embodiment)))
+            .unwrap_or_else(|_| Err(panicked("the embodiment's stop panicked")));
+        done.store(true, Ordering::Release);
+        let perceived = match perception_thread {
+            Ok(handle) => handle
+                .join()
+                .unwrap_or_else(|_| Err(panicked("the perception thread panicked"))),
+            Err(_) => Err(panicked("cannot start the perception thread")),
+        };
+        commanded?;
+        stopped?;
+        perceived?;
+        Ok(LoopReport {
+            ticks: command.ticks() - ticks_before,
+            missed_deadlines: runner.missed_deadlines(),
+            held_ticks: held,
+        })
+    })
+}
+
 /// Runs the controller in real time for `duration` (or until `stop` is
 /// set): a perception thread reads synchronised pairs at the cameras' rate
 /// and publishes the policy's answers; this thread commands the robot at
-/// its rate on absolute deadlines with the newest answer. The robot is
-/// stopped at the end, and on any command error.
+/// its rate on absolute deadlines with the newest answer ([`run_loop`]).
+/// The robot is stopped at the end, and first on any error or panic.
 ///
 /// The sensors' timestamps must be on [`crate::clock::monotonic_ns`]
 /// (cameras are; synthetic sensors with a real-time origin are).
 ///
-/// Errors: the embodiment refused a command (after stopping it).
+/// Errors: as [`run_loop`]; a failed sensor read is not one (the command
+/// side ramps to zero and the reads go on).
 pub fn run_realtime<P, L, R>(
     perception: &mut super::PerceptionStage<P>,
     sensors: &mut crate::sensor::SensorPair<L, R>,
@@ -151,78 +290,53 @@ where
     L: crate::sensor::TactileSensor,
     R: crate::sensor::TactileSensor,
 {
-    use std::sync::atomic::{AtomicU64, Ordering};
-
-    let latest = super::LatestValue::new();
-    let done = std::sync::atomic::AtomicBool::new(false);
-    let frames = AtomicU64::new(0);
-    let sensor_errors = AtomicU64::new(0);
-    let period = Duration::from_secs_f64(command.period_s());
-    let end_ns = monotonic_ns() + duration.as_nanos() as u64;
-    std::thread::scope(|scope| {
-        let perception_thread = std::thread::Builder::new()
-            .name("tactile-perceive".into())
-            .spawn_scoped(scope, || {
-                while !done.load(Ordering::Relaxed) {
-                    match sensors.read() {
-                        Ok(pair) => {
-                            latest.publish(perception.run(pair));
-                            frames.fetch_add(1, Ordering::Relaxed);
-                        }
-                        Err(e) => {
-                            // Say so at once; the command stage ramps down.
-                            latest.publish(super::TactileVelocity {
-                                tool: None,
-                                capture_ns: monotonic_ns(),
-                                error: Some(e.kind()),
-                            });
-                            sensor_errors.fetch_add(1, Ordering::Relaxed);
-                            std::thread::sleep(Duration::from_millis(10));
-                        }
-                    }
+    let mut frames = 0u64;
+    let mut sensor_errors = 0u64;
+    let mut last_capture_ns = 0u64;
+    let clock = LoopClock {
+        origin_ns: 0,
+        end_ns: monotonic_ns().saturating_add(duration.as_nanos() as u64),
+    };
+    let looped = run_loop(
+        |latest| {
+            match sensors.read() {
+                Ok(pair) => {
+                    let answer = perception.run(pair);
+                    last_capture_ns = answer.capture_ns;
+                    latest.publish(answer);
+                    frames += 1;
                 }
-            });
-        let mut runner = FixedRateRunner::new(period);
-        let mut held = 0u64;
-        let mut result = Ok(());
-        while !stop.load(Ordering::Relaxed) && monotonic_ns() < end_ns {
-            let tick = runner.wait();
-            match command.step(latest.latest(), tick.start_ns, embodiment) {
-                Ok(report) => held += u64::from(report.hold != super::Hold::None),
                 Err(e) => {
-                    result = Err(e);
-                    break;
+                    // Say so at once (the command stage ramps down), with
+                    // the newest capture time: the answer is no newer.
+                    latest.publish(super::TactileVelocity {
+                        tool: None,
+                        capture_ns: last_capture_ns,
+                        error: Some(e.kind()),
+                    });
+                    sensor_errors += 1;
+                    std::thread::sleep(Duration::from_millis(10));
                 }
             }
-        }
-        done.store(true, Ordering::Relaxed);
-        let stopped = command.stop(embodiment);
-        let joined = match perception_thread {
-            Ok(handle) => handle
-                .join()
-                .map_err(|_| crate::error::Error::Internal("the perception thread panicked")),
-            Err(_) => Err(crate::error::Error::Internal(
-                "cannot start the perception thread",
-            )),
-        };
-        result?;
-        stopped?;
-        joined?;
-        Ok((held, runner.missed_deadlines()))
-    })
-    .map(|(held, missed)| {
-        let (p, q) = perception.latencies();
-        RealtimeReport {
-            command_ticks: command.ticks(),
-            missed_deadlines: missed,
-            frames: frames.load(Ordering::Relaxed),
-            sensor_errors: sensor_errors.load(Ordering::Relaxed),
-            held_ticks: held,
-            telemetry: super::TelemetryReport {
-                perception: p.stats(),
-                policy: q.stats(),
-                command: command.latency().stats(),
-            },
-        }
+            Ok(true)
+        },
+        command,
+        embodiment,
+        clock,
+        stop,
+        |_, _| Ok(()),
+    )?;
+    let (p, q) = perception.latencies();
+    Ok(RealtimeReport {
+        command_ticks: command.ticks(),
+        missed_deadlines: looped.missed_deadlines,
+        frames,
+        sensor_errors,
+        held_ticks: looped.held_ticks,
+        telemetry: super::TelemetryReport {
+            perception: p.stats(),
+            policy: q.stats(),
+            command: command.latency().stats(),
+        },
     })
 }

@@ -30,6 +30,17 @@ pub struct ShapingConfig {
     pub stale_after_s: f64,
     /// Distance kept from the workspace walls, m.
     pub wall_margin_m: f64,
+    /// A frame captured later than the step's time by more than this is a
+    /// clock fault ([`Hold::Clock`]), s. It only absorbs the race between a
+    /// host reading its clock and the perception side publishing.
+    pub clock_tolerance_s: f64,
+    /// A delta-pose robot reported farther than this from the commanded
+    /// set-point is a fault ([`Hold::Diverged`]): the robot is not where
+    /// the controller's walls and box guard think, m.
+    pub max_tracking_error_m: f64,
+    /// A step this long after the one before is a fresh start (it moves by
+    /// one nominal period from the reported position, never by the gap), s.
+    pub max_step_interval_s: f64,
 }
 
 impl Default for ShapingConfig {
@@ -53,6 +64,14 @@ impl Default for ShapingConfig {
             // needs two ticks to brake takes up to 60 + 2 x 50 = 160 ms.
             stale_after_s: 0.06,
             wall_margin_m: 0.002,
+            clock_tolerance_s: 0.01,
+            // The slowest built-in robot (gantry3d: 50 ms latency, 60 ms lag)
+            // trails its set-point by (0.05 + 0.06) s x 0.15 m/s = 17 mm at
+            // the operating speed limit: 50 mm is 3x that.
+            max_tracking_error_m: 0.05,
+            // Four periods of the slowest built-in robot (20 Hz), and more
+            // than 0.1x the rate of a 100 Hz one.
+            max_step_interval_s: 0.2,
         }
     }
 }
@@ -62,13 +81,25 @@ impl ShapingConfig {
     pub fn validate(&self) -> Result<()> {
         self.limits.validate("shaping limits")?;
         let ok = |v: f64| v.is_finite() && v >= 0.0;
-        let stale_ok = self.stale_after_s.is_finite() && self.stale_after_s > 0.0;
-        if !(ok(self.deadband_mps) && ok(self.wall_margin_m) && stale_ok) {
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        if !(ok(self.deadband_mps)
+            && ok(self.wall_margin_m)
+            && ok(self.clock_tolerance_s)
+            && positive(self.stale_after_s)
+            && positive(self.max_tracking_error_m)
+            && positive(self.max_step_interval_s))
+        {
             return Err(Error::invalid(
                 "shaping config",
                 format!(
-                    "deadband {} m/s, margin {} m, stale after {} s: need >= 0 (stale > 0)",
-                    self.deadband_mps, self.wall_margin_m, self.stale_after_s
+                    "deadband {} m/s, margin {} m, clock tolerance {} s: need >= 0; \
+                     stale after {} s, tracking error {} m, step interval {} s: need > 0",
+                    self.deadband_mps,
+                    self.wall_margin_m,
+                    self.clock_tolerance_s,
+                    self.stale_after_s,
+                    self.max_tracking_error_m,
+                    self.max_step_interval_s
                 ),
             ));
         }
@@ -88,6 +119,21 @@ pub enum Hold {
     Fault,
     /// Stopped on request; stays stopped until resumed.
     Stopped,
+    /// A frame's capture time was after the step's time (beyond the
+    /// tolerance) or before the previous frame's: the two sides are not on
+    /// one clock. Stopped at once; stays stopped until resumed.
+    Clock,
+    /// The robot reported a position too far from the commanded one (it
+    /// did not follow, or moved by other means). Stopped at once; stays
+    /// stopped until resumed.
+    Diverged,
+}
+
+impl Hold {
+    /// Whether this hold stops the robot at once and stays until resumed.
+    pub fn latches(self) -> bool {
+        matches!(self, Hold::Stopped | Hold::Clock | Hold::Diverged)
+    }
 }
 
 /// The shaper's state between ticks.
@@ -140,7 +186,20 @@ impl VelocityShaper {
 
     /// Forgets motion (after an embodiment stop, or at start).
     pub fn reset(&mut self) {
-        self.velocity = Vector3::zeros();
+        self.restart(Vector3::zeros());
+    }
+
+    /// Starts again from the robot moving at `velocity` (its measured
+    /// velocity, capped at the speed limit) with no acceleration.
+    pub fn restart(&mut self, velocity: Vector3<f64>) {
+        let speed = velocity.norm();
+        self.velocity = if !velocity.iter().all(|v| v.is_finite()) {
+            Vector3::zeros()
+        } else if speed > self.stop_limits.max_speed {
+            velocity * (self.stop_limits.max_speed / speed)
+        } else {
+            velocity
+        };
         self.accel = Vector3::zeros();
     }
 

@@ -79,13 +79,22 @@ impl<T: Float> HhdScratch<T> {
     }
 }
 
+/// The operator is dense, cells² values: 4096 cells (the grid of a
+/// 1600x1600-pixel image) is 64 MiB in f32; the shipped 13x18 grid 0.2 MiB.
+pub const MAX_HHD_CELLS: usize = 4096;
+
 impl<T: Float> NaturalHhd<T> {
     /// Builds the operator for a `rows × cols` grid with spacing `[dy, dx]`.
+    ///
+    /// Errors: fewer than 2x2 or more than [`MAX_HHD_CELLS`] cells.
     pub fn new(rows: usize, cols: usize, spacing: [f64; 2]) -> Result<Self> {
-        if rows < 2 || cols < 2 {
+        if rows < 2 || cols < 2 || rows.saturating_mul(cols) > MAX_HHD_CELLS {
             return Err(Error::invalid(
                 "HHD grid",
-                format!("{rows}x{cols}: need at least 2x2 cells for the differences"),
+                format!(
+                    "{rows}x{cols}: need at least 2x2 cells for the differences and at most \
+                     {MAX_HHD_CELLS} (the operator is dense)"
+                ),
             ));
         }
         let [dy, dx] = spacing;

@@ -7,10 +7,11 @@ use std::time::{Duration, Instant};
 use super::farneback::{Farneback, FarnebackParams};
 use super::gray::rgb_to_gray;
 use super::grid::GridReducer;
-use super::hhd::{HhdParts, HhdScratch, NaturalHhd};
+use super::hhd::{HhdParts, HhdScratch, MAX_HHD_CELLS, NaturalHhd};
 use super::tac::TacResizer;
 use super::worker::Worker;
 use super::{BLOCK, Mode, PipelineConfig, Representation, Tensor};
+
 use crate::error::{Error, Result};
 use crate::frame::{RgbImage, SensorId};
 
@@ -95,6 +96,7 @@ impl Pipeline {
     /// when `config.parallel`).
     pub fn new(config: PipelineConfig) -> Result<Self> {
         let (rows, cols) = (config.image_rows, config.image_cols);
+        RgbImage::check_dims("image size", rows, cols)?;
         if rows < BLOCK || cols < BLOCK {
             return Err(Error::invalid(
                 "image size",
@@ -102,6 +104,15 @@ impl Pipeline {
             ));
         }
         let (gr, gc) = config.grid_size();
+        if config.representation == Representation::Hhd && gr * gc > MAX_HHD_CELLS {
+            return Err(Error::invalid(
+                "image size",
+                format!(
+                    "{rows}x{cols} makes a {gr}x{gc} grid; the HHD's dense operator takes at \
+                     most {MAX_HHD_CELLS} cells (about 1600x1600 pixels)"
+                ),
+            ));
+        }
         let operator = match config.representation {
             Representation::Hhd => Some(Arc::new(NaturalHhd::<f32>::new(gr, gc, [1.0, 1.0])?)),
             _ => None,
