@@ -141,15 +141,16 @@ const HEALTHY: Inject = Inject {
 /// The tests measure wall-clock behaviour: run them one at a time.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
-fn setup(
-    inject: Inject,
-) -> (
+/// Perception, sensors, the command stage, the robot and its profile.
+type Rig = (
     PerceptionStage<Panicky<OnnxPolicy>>,
     SensorPair<Failing<SyntheticGelSlim>, SyntheticGelSlim>,
     CommandStage,
     PacedSim,
     Profile,
-) {
+);
+
+fn setup(inject: Inject) -> Rig {
     let profile = Profile::by_name("panda").unwrap();
     // Fast mode keeps perception well inside the 33 ms frame period even
     // on a loaded two-core machine.
