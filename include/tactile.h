@@ -160,74 +160,6 @@
 #define TACTILE_SIDE_RIGHT 1
 
 /**
- * What a call did. `TACTILE_OK` is 0; every other value is a failure
- * whose message `tactile_last_error` returns. Values are stable: new
- * ones are only ever added at the end.
- */
-typedef enum {
-  /**
-   * Success.
-   */
-  TACTILE_OK = 0,
-  /**
-   * An argument is out of its domain.
-   */
-  TACTILE_ERR_INVALID_ARGUMENT = 1,
-  /**
-   * A required pointer was NULL.
-   */
-  TACTILE_ERR_NULL_POINTER = 2,
-  /**
-   * A handle is not live (already freed, or never made by this library).
-   */
-  TACTILE_ERR_INVALID_HANDLE = 3,
-  /**
-   * A buffer, image or tensor has the wrong length or shape.
-   */
-  TACTILE_ERR_SHAPE = 4,
-  /**
-   * A file could not be read or written.
-   */
-  TACTILE_ERR_IO = 5,
-  /**
-   * A file's contents are not what they claim to be.
-   */
-  TACTILE_ERR_DECODE = 6,
-  /**
-   * A sensor failed to deliver a frame.
-   */
-  TACTILE_ERR_SENSOR = 7,
-  /**
-   * Left and right frames could not be synchronised.
-   */
-  TACTILE_ERR_UNSYNCHRONISED = 8,
-  /**
-   * Processing was asked for before a base frame was set (tare first).
-   */
-  TACTILE_ERR_NOT_TARED = 9,
-  /**
-   * A policy model breaks the model contract.
-   */
-  TACTILE_ERR_MODEL = 10,
-  /**
-   * ONNX Runtime could not be found, loaded or run.
-   */
-  TACTILE_ERR_RUNTIME = 11,
-  /**
-   * A value that must be finite was NaN or infinite.
-   */
-  TACTILE_ERR_NON_FINITE = 12,
-  /**
-   * A bug: the library panicked. The handle involved should be freed.
-   */
-  TACTILE_ERR_PANIC = 13,
-  /**
-   * An internal invariant broke; the handle involved should be freed.
-   */
-  TACTILE_ERR_INTERNAL = 14,
-} tactile_status;
-
-/**
  * A camera sensor. Opaque.
  */
 typedef struct tactile_camera tactile_camera;
@@ -263,6 +195,14 @@ typedef struct tactile_replay tactile_replay;
  * A synthetic GelSlim. Opaque.
  */
 typedef struct tactile_synthetic tactile_synthetic;
+
+/**
+ * What a call did: `TACTILE_OK` (0) or one of the `TACTILE_ERR_*` codes,
+ * whose message `tactile_last_error` returns. A fixed-width integer, not a
+ * C enum (whose width the compiler picks). Values are stable: new ones are
+ * only ever added at the end.
+ */
+typedef int32_t tactile_status;
 
 /**
  * How to build a pipeline. Initialise with
@@ -647,6 +587,81 @@ typedef struct {
   uint64_t receive_ns;
 } tactile_frame_info;
 
+/**
+ * Success.
+ */
+#define TACTILE_OK 0
+
+/**
+ * An argument is out of its domain.
+ */
+#define TACTILE_ERR_INVALID_ARGUMENT 1
+
+/**
+ * A required pointer was NULL.
+ */
+#define TACTILE_ERR_NULL_POINTER 2
+
+/**
+ * A handle is not live (already freed, or never made by this library).
+ */
+#define TACTILE_ERR_INVALID_HANDLE 3
+
+/**
+ * A buffer, image or tensor has the wrong length or shape.
+ */
+#define TACTILE_ERR_SHAPE 4
+
+/**
+ * A file could not be read or written.
+ */
+#define TACTILE_ERR_IO 5
+
+/**
+ * A file's contents are not what they claim to be.
+ */
+#define TACTILE_ERR_DECODE 6
+
+/**
+ * A sensor failed to deliver a frame.
+ */
+#define TACTILE_ERR_SENSOR 7
+
+/**
+ * Left and right frames could not be synchronised.
+ */
+#define TACTILE_ERR_UNSYNCHRONISED 8
+
+/**
+ * Processing was asked for before a base frame was set (tare first).
+ */
+#define TACTILE_ERR_NOT_TARED 9
+
+/**
+ * A policy model breaks the model contract.
+ */
+#define TACTILE_ERR_MODEL 10
+
+/**
+ * ONNX Runtime could not be found, loaded or run.
+ */
+#define TACTILE_ERR_RUNTIME 11
+
+/**
+ * A value that must be finite was NaN or infinite.
+ */
+#define TACTILE_ERR_NON_FINITE 12
+
+/**
+ * A bug: the library panicked. The handle involved should be freed.
+ */
+#define TACTILE_ERR_PANIC 13
+
+/**
+ * An internal invariant broke; the handle involved should be freed.
+ */
+#define TACTILE_ERR_INTERNAL 14
+
 #ifdef __cplusplus
 extern "C" {
 #endif // __cplusplus
@@ -751,8 +766,10 @@ tactile_status tactile_controller_feed(tactile_controller *controller,
  * velocity robot's walls act on `state.position`; a delta-pose robot must
  * report within 50 mm of its commanded set-point (`TACTILE_HOLD_DIVERGED`
  * otherwise). Before any answer was fed the hold is STALE and the first
- * step says STOP. Never blocks on the perception side; allocates nothing.
- * Thread safety: the command thread.
+ * step says STOP. On any error (also `TACTILE_ERR_PANIC`) `command` says
+ * STOP with hold FAULT, when `command` is not NULL: send it. Never blocks
+ * on the perception side; allocates nothing. Thread safety: the command
+ * thread.
  *
  * # Safety
  * `state` readable, `command` writable.
@@ -860,7 +877,7 @@ void tactile_pipeline_free(tactile_pipeline *pipeline);
  * # Safety
  * `shape` must be valid for writing three `uint32_t`.
  */
-tactile_status tactile_pipeline_tensor_shape(tactile_pipeline *pipeline, uint32_t *shape);
+tactile_status tactile_pipeline_tensor_shape(const tactile_pipeline *pipeline, uint32_t *shape);
 
 /**
  * Sets (or replaces: re-tare) one sensor's base image: `len` bytes of
@@ -903,7 +920,9 @@ tactile_status tactile_pipeline_process(tactile_pipeline *pipeline,
  * # Safety
  * `out` must be writable for `out_len` floats.
  */
-tactile_status tactile_pipeline_shear_field(tactile_pipeline *pipeline, float *out, size_t out_len);
+tactile_status tactile_pipeline_shear_field(const tactile_pipeline *pipeline,
+                                            float *out,
+                                            size_t out_len);
 
 /**
  * Fills `options` with the defaults. Thread safety: any thread.
@@ -948,7 +967,7 @@ void tactile_policy_free(tactile_policy *policy);
  * # Safety
  * `shape` must be writable for three `uint32_t`.
  */
-tactile_status tactile_policy_input_shape(tactile_policy *policy, uint32_t *shape);
+tactile_status tactile_policy_input_shape(const tactile_policy *policy, uint32_t *shape);
 
 /**
  * Looks up a contract metadata property (`"tactile.representation"`,
@@ -961,7 +980,9 @@ tactile_status tactile_policy_input_shape(tactile_policy *policy, uint32_t *shap
  * # Safety
  * `key` must be a NUL-terminated string; `value` writable for a pointer.
  */
-tactile_status tactile_policy_metadata(tactile_policy *policy, const char *key, const char **value);
+tactile_status tactile_policy_metadata(const tactile_policy *policy,
+                                       const char *key,
+                                       const char **value);
 
 /**
  * One inference: `len` floats in the input layout (exactly the input's
@@ -1049,7 +1070,7 @@ tactile_status tactile_replay_open(const char *path, double speed, tactile_repla
  * # Safety
  * Non-NULL pointers writable.
  */
-tactile_status tactile_replay_info(tactile_replay *replay,
+tactile_status tactile_replay_info(const tactile_replay *replay,
                                    uint32_t *rows,
                                    uint32_t *cols,
                                    uint64_t *pairs,
@@ -1184,7 +1205,7 @@ const char *tactile_last_error(void);
  *
  * Thread safety: any thread.
  */
-const char *tactile_status_name(int32_t status);
+const char *tactile_status_name(tactile_status status);
 
 #ifdef __cplusplus
 }  // extern "C"

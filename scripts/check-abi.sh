@@ -41,6 +41,8 @@ for body, name in re.findall(r"typedef enum \{(.*?)\} (\w+);", text, re.S):
     print('  printf("%s size %%zu\\n", sizeof(%s));' % (name, name))
     for const in re.findall(r"^\s*(TACTILE_\w+)", body, re.M):
         print('  printf("%s = %%d\\n", (int)%s);' % (const, const))
+for name in re.findall(r"^typedef u?int\d+_t (tactile_\w+);", text, re.M):
+    print('  printf("%s size %%zu\\n", sizeof(%s));' % (name, name))
 for const in re.findall(r"^#define (TACTILE_(?!H\b)\w+) ", text, re.M):
     print('  printf("%s = %%ld\\n", (long)(%s));' % (const, const))
 print('  return 0;\n}')

@@ -15,7 +15,6 @@ use sdk::perception::PipelineConfig;
 use sdk::sensor::TactileSensor;
 use tactile::controller::*;
 use tactile::policy::*;
-use tactile::status::tactile_status;
 use tactile_sim::DEMONSTRATION_DAMPING;
 use tactile_sim::profile::Profile;
 use tactile_sim::synthetic::{SyntheticConfig, SyntheticGelSlim};
@@ -97,7 +96,7 @@ fn step_overhead(c: &mut Criterion) {
                 &mut policy,
             )
         },
-        tactile_status::TACTILE_OK
+        tactile::status::TACTILE_OK
     );
     let mut options = std::mem::MaybeUninit::uninit();
     // SAFETY: writable options struct.
@@ -108,7 +107,7 @@ fn step_overhead(c: &mut Criterion) {
     // SAFETY: valid options, a live policy (moved in), an out pointer.
     assert_eq!(
         unsafe { tactile_controller_new(&options, policy, &mut controller) },
-        tactile_status::TACTILE_OK
+        tactile::status::TACTILE_OK
     );
     let mut left = SyntheticGelSlim::new(SyntheticConfig::new(SensorId::Left, 1)).unwrap();
     let mut right = SyntheticGelSlim::new(SyntheticConfig::new(SensorId::Right, 2)).unwrap();

@@ -3,7 +3,7 @@
 
 use std::ffi::{CStr, c_char};
 
-use crate::status::{Failure, FfiResult, tactile_status};
+use crate::status::{Failure, FfiResult};
 
 /// A read-only buffer of exactly `len` elements.
 ///
@@ -53,16 +53,18 @@ pub(crate) unsafe fn string<'a>(ptr: *const c_char, what: &str) -> FfiResult<&'a
     // SAFETY: non-NULL and NUL-terminated as the caller promises.
     unsafe { CStr::from_ptr(ptr) }.to_str().map_err(|_| {
         Failure::new(
-            tactile_status::TACTILE_ERR_INVALID_ARGUMENT,
+            crate::status::TACTILE_ERR_INVALID_ARGUMENT,
             format!("{what} is not UTF-8"),
         )
     })
 }
 
-/// Options structs start with their own size, so they can grow: an older
-/// caller's smaller struct is read as far as it goes and the rest takes
-/// its default; a newer caller's larger struct is read as far as this
-/// version knows.
+/// Options structs start with their own size, so they can grow. This
+/// library takes a `struct_size` of at least its own `sizeof` (the first
+/// released size: 0.x structs are not frozen yet) and reads that much; a
+/// larger one (a caller built against a newer header) is taken only when
+/// every byte this version does not know is zero, so no setting the caller
+/// made is silently ignored.
 ///
 /// # Safety
 /// `ptr` must point to a struct whose first field is a `u32` holding its
@@ -74,18 +76,30 @@ pub(crate) unsafe fn options<T: Copy>(ptr: *const T, default: T, what: &str) -> 
     // SAFETY: the first field is a u32 (the size) and the pointer is
     // readable for at least that.
     let size = unsafe { (ptr as *const u32).read_unaligned() } as usize;
-    if size < std::mem::size_of::<u32>() * 2 {
-        return Err(Failure::new(
-            tactile_status::TACTILE_ERR_INVALID_ARGUMENT,
-            format!(
-                "{what}: struct_size {size} is too small; initialise it with its _default function"
-            ),
-        ));
+    let ours = std::mem::size_of::<T>();
+    let invalid = |m: String| Failure::new(crate::status::TACTILE_ERR_INVALID_ARGUMENT, m);
+    if size < ours {
+        return Err(invalid(format!(
+            "{what}: struct_size {size} is below this library's {ours}; initialise it with \
+             its _default function"
+        )));
+    }
+    if size > ours {
+        // SAFETY: readable for `size` bytes, as the caller promises.
+        let tail = unsafe { std::slice::from_raw_parts((ptr as *const u8).add(ours), size - ours) };
+        if let Some(k) = tail.iter().position(|&b| b != 0) {
+            return Err(invalid(format!(
+                "{what}: struct_size {size}, but this library knows {ours} bytes and byte {} \
+                 beyond them is set: a field of a newer header this library cannot honour",
+                ours + k
+            )));
+        }
     }
     let mut value = default;
-    let n = size.min(std::mem::size_of::<T>());
-    // SAFETY: both regions are valid for `n` bytes (the caller's by its
+    // SAFETY: both regions are valid for `ours` bytes (the caller's by its
     // stated size, ours by the type's), and do not overlap.
-    unsafe { std::ptr::copy_nonoverlapping(ptr as *const u8, &mut value as *mut T as *mut u8, n) };
+    unsafe {
+        std::ptr::copy_nonoverlapping(ptr as *const u8, &mut value as *mut T as *mut u8, ours)
+    };
     Ok(value)
 }

@@ -251,7 +251,7 @@ pub struct tactile_controller {
 }
 
 fn robot_from(r: &tactile_robot) -> FfiResult<HostRobot> {
-    let invalid = |m: String| Failure::new(tactile_status::TACTILE_ERR_INVALID_ARGUMENT, m);
+    let invalid = |m: String| Failure::new(crate::status::TACTILE_ERR_INVALID_ARGUMENT, m);
     let kind = match r.command_kind {
         TACTILE_COMMAND_VELOCITY => CommandKind::Velocity,
         TACTILE_COMMAND_DELTA_POSE => CommandKind::DeltaPose,
@@ -373,6 +373,17 @@ pub unsafe extern "C" fn tactile_controller_new(
                 "controller options",
             )
         }?;
+        let nested = std::mem::size_of::<tactile_pipeline_options>();
+        if opts.pipeline.struct_size as usize != nested {
+            return Err(Failure::new(
+                crate::status::TACTILE_ERR_INVALID_ARGUMENT,
+                format!(
+                    "controller options: pipeline.struct_size {} is not {nested} (fill the \
+                     options with tactile_controller_options_default)",
+                    opts.pipeline.struct_size
+                ),
+            ));
+        }
         let pipeline = opts
             .pipeline
             .to_config(Declared::of(policy.policy.contract()))?;
@@ -426,11 +437,22 @@ pub extern "C" fn tactile_controller_free(controller: *mut tactile_controller) {
 
 /// # Safety
 /// A live handle; the threading rule of the caller's function applies.
-unsafe fn controller<'a>(c: *mut tactile_controller) -> FfiResult<&'a tactile_controller> {
+unsafe fn controller<'a>(c: *const tactile_controller) -> FfiResult<&'a tactile_controller> {
     // SAFETY: the halves are behind their own mutexes, so shared access
-    // from the two allowed threads is sound.
-    unsafe { handle::get(Kind::Controller, c, "controller") }.map(|c| &*c)
+    // from the two allowed threads is sound (and only shared references
+    // are made).
+    unsafe { handle::get_shared(Kind::Controller, c, "controller") }
 }
+
+// The header's promises: a controller's feed and step run on two threads
+// at once (so it is Sync), any handle may move between threads (Send).
+const _: () = {
+    const fn send_sync<T: Send + Sync>() {}
+    const fn send<T: Send>() {}
+    send_sync::<tactile_controller>();
+    send::<crate::pipeline::tactile_pipeline>();
+    send::<crate::policy::tactile_policy>();
+};
 
 /// Takes a synchronised pair (`len` bytes of RGB each) as the undeformed
 /// base (tare; call again to re-tare). Thread safety: the perception
@@ -498,8 +520,8 @@ pub unsafe extern "C" fn tactile_controller_feed(
                 velocity: answer.tool.map(Into::into).unwrap_or([0.0; 3]),
                 status: answer
                     .error
-                    .map(Into::into)
-                    .unwrap_or(tactile_status::TACTILE_OK),
+                    .map(crate::status::status_of)
+                    .unwrap_or(crate::status::TACTILE_OK),
             };
         }
         Ok(())
@@ -520,8 +542,10 @@ pub unsafe extern "C" fn tactile_controller_feed(
 /// velocity robot's walls act on `state.position`; a delta-pose robot must
 /// report within 50 mm of its commanded set-point (`TACTILE_HOLD_DIVERGED`
 /// otherwise). Before any answer was fed the hold is STALE and the first
-/// step says STOP. Never blocks on the perception side; allocates nothing.
-/// Thread safety: the command thread.
+/// step says STOP. On any error (also `TACTILE_ERR_PANIC`) `command` says
+/// STOP with hold FAULT, when `command` is not NULL: send it. Never blocks
+/// on the perception side; allocates nothing. Thread safety: the command
+/// thread.
 ///
 /// # Safety
 /// `state` readable, `command` writable.
@@ -533,14 +557,24 @@ pub unsafe extern "C" fn tactile_controller_step(
     command: *mut tactile_command,
 ) -> tactile_status {
     guard("tactile_controller_step", || {
+        // SAFETY: writable as documented.
+        let command = unsafe { out(command, "command") }?;
+        // Until this step has done better: stop. Whatever fails below (a
+        // bad argument, the controller, a panic) leaves STOP to send.
+        *command = tactile_command {
+            kind: TACTILE_COMMAND_STOP,
+            value: [0.0; 3],
+            velocity: [0.0; 3],
+            position: [0.0; 3],
+            hold: TACTILE_HOLD_FAULT,
+        };
         // SAFETY: live handle; command half locked below.
         let c = unsafe { self::controller(controller) }?;
         // SAFETY: readable as documented.
         let state = *unsafe { slice(state, 1, "state") }?
             .first()
             .ok_or_else(|| Failure::null("state"))?;
-        // SAFETY: writable as documented.
-        let command = unsafe { out(command, "command") }?;
+        command.position = state.position;
         let position = Vector3::from(state.position);
         let velocity = Vector3::from(state.velocity);
         if position
@@ -549,7 +583,7 @@ pub unsafe extern "C" fn tactile_controller_step(
             .any(|v| !v.is_finite())
         {
             return Err(Failure::new(
-                tactile_status::TACTILE_ERR_NON_FINITE,
+                crate::status::TACTILE_ERR_NON_FINITE,
                 "robot state has NaN or infinity",
             ));
         }
@@ -751,7 +785,7 @@ pub unsafe extern "C" fn tactile_sim_run(
         .mode;
         if !policy.is_null() && mode != declared.mode {
             return Err(Failure::new(
-                tactile_status::TACTILE_ERR_MODEL,
+                crate::status::TACTILE_ERR_MODEL,
                 format!(
                     "tactile.preprocessing: the policy was trained on {:?} preprocessing \
                      but the sim options ask for {:?}",
@@ -914,14 +948,14 @@ pub unsafe extern "C" fn tactile_controller_flight_log(
 ) -> tactile_status {
     guard("tactile_controller_flight_log", || {
         // SAFETY: live handle; command half locked below.
-        let c = unsafe { self::controller(controller.cast_mut()) }?;
+        let c = unsafe { self::controller(controller) }?;
         // SAFETY: writable as documented.
         let written = unsafe { out(written, "written") }?;
         *written = 0;
         let ours = std::mem::size_of::<tactile_flight_record>();
         if record_size < ours {
             return Err(Failure::new(
-                tactile_status::TACTILE_ERR_INVALID_ARGUMENT,
+                crate::status::TACTILE_ERR_INVALID_ARGUMENT,
                 format!(
                     "record_size {record_size} is below sizeof(tactile_flight_record) = {ours}"
                 ),
@@ -929,7 +963,7 @@ pub unsafe extern "C" fn tactile_controller_flight_log(
         }
         let bytes = capacity.checked_mul(record_size).ok_or_else(|| {
             Failure::new(
-                tactile_status::TACTILE_ERR_INVALID_ARGUMENT,
+                crate::status::TACTILE_ERR_INVALID_ARGUMENT,
                 format!("capacity {capacity} x record_size {record_size} overflows"),
             )
         })?;
@@ -939,7 +973,7 @@ pub unsafe extern "C" fn tactile_controller_flight_log(
             TACTILE_FLIGHT_LOG_LAST_FAULT => side.stage.fault_log().map(|(_, log)| log),
             w => {
                 return Err(Failure::new(
-                    tactile_status::TACTILE_ERR_INVALID_ARGUMENT,
+                    crate::status::TACTILE_ERR_INVALID_ARGUMENT,
                     format!("which {w} is not TACTILE_FLIGHT_LOG_RECENT/LAST_FAULT"),
                 ));
             }

@@ -114,7 +114,7 @@ impl tactile_pipeline_options {
     /// The pipeline these options ask for, the `FROM_MODEL` fields taking
     /// `declared`'s values.
     pub(crate) fn to_config(self, declared: Declared) -> FfiResult<PipelineConfig> {
-        let invalid = |m: String| Failure::new(tactile_status::TACTILE_ERR_INVALID_ARGUMENT, m);
+        let invalid = |m: String| Failure::new(crate::status::TACTILE_ERR_INVALID_ARGUMENT, m);
         let mode = match self.mode {
             TACTILE_MODE_FROM_MODEL => declared.mode,
             TACTILE_MODE_COMPAT => Mode::Compat,
@@ -150,7 +150,7 @@ pub(crate) fn side(side: u32) -> FfiResult<SensorId> {
         TACTILE_SIDE_LEFT => Ok(SensorId::Left),
         TACTILE_SIDE_RIGHT => Ok(SensorId::Right),
         s => Err(Failure::new(
-            tactile_status::TACTILE_ERR_INVALID_ARGUMENT,
+            crate::status::TACTILE_ERR_INVALID_ARGUMENT,
             format!("side {s} is not TACTILE_SIDE_LEFT or TACTILE_SIDE_RIGHT"),
         )),
     }
@@ -169,7 +169,7 @@ pub(crate) unsafe fn load_image(
     let want = image.as_bytes().len();
     if len != want {
         return Err(Failure::new(
-            tactile_status::TACTILE_ERR_SHAPE,
+            crate::status::TACTILE_ERR_SHAPE,
             format!(
                 "{what} has {len} bytes, expected {want} ({}x{}x3 RGB)",
                 image.rows(),
@@ -273,12 +273,12 @@ pub extern "C" fn tactile_pipeline_free(pipeline: *mut tactile_pipeline) {
 /// `shape` must be valid for writing three `uint32_t`.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn tactile_pipeline_tensor_shape(
-    pipeline: *mut tactile_pipeline,
+    pipeline: *const tactile_pipeline,
     shape: *mut u32,
 ) -> tactile_status {
     guard("tactile_pipeline_tensor_shape", || {
         // SAFETY: a live handle, used from one thread at a time.
-        let p = unsafe { handle::get(Kind::Pipeline, pipeline, "pipeline") }?;
+        let p = unsafe { handle::get_ref(Kind::Pipeline, pipeline, "pipeline") }?;
         // SAFETY: three writable u32 as documented.
         let shape = unsafe { slice_mut(shape, 3, "shape") }?;
         for (s, d) in shape.iter_mut().zip(p.pipeline.config().tensor_shape()) {
@@ -342,7 +342,7 @@ pub unsafe extern "C" fn tactile_pipeline_process(
         let need: usize = p.pipeline.config().tensor_shape().iter().product();
         if out_len < need {
             return Err(Failure::new(
-                tactile_status::TACTILE_ERR_SHAPE,
+                crate::status::TACTILE_ERR_SHAPE,
                 format!("output buffer holds {out_len} floats, the tensor needs {need}"),
             ));
         }
@@ -362,17 +362,17 @@ pub unsafe extern "C" fn tactile_pipeline_process(
 /// `out` must be writable for `out_len` floats.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn tactile_pipeline_shear_field(
-    pipeline: *mut tactile_pipeline,
+    pipeline: *const tactile_pipeline,
     out: *mut f32,
     out_len: usize,
 ) -> tactile_status {
     guard("tactile_pipeline_shear_field", || {
         // SAFETY: a live handle, used from one thread at a time.
-        let p = unsafe { handle::get(Kind::Pipeline, pipeline, "pipeline") }?;
+        let p = unsafe { handle::get_ref(Kind::Pipeline, pipeline, "pipeline") }?;
         let field = p.pipeline.shear_field().as_slice();
         if out_len < field.len() {
             return Err(Failure::new(
-                tactile_status::TACTILE_ERR_SHAPE,
+                crate::status::TACTILE_ERR_SHAPE,
                 format!(
                     "output buffer holds {out_len} floats, the shear field needs {}",
                     field.len()

@@ -158,12 +158,12 @@ pub extern "C" fn tactile_policy_free(policy: *mut tactile_policy) {
 /// `shape` must be writable for three `uint32_t`.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn tactile_policy_input_shape(
-    policy: *mut tactile_policy,
+    policy: *const tactile_policy,
     shape: *mut u32,
 ) -> tactile_status {
     guard("tactile_policy_input_shape", || {
         // SAFETY: a live handle, used from one thread at a time.
-        let p = unsafe { handle::get(Kind::Policy, policy, "policy") }?;
+        let p = unsafe { handle::get_ref(Kind::Policy, policy, "policy") }?;
         // SAFETY: three writable u32 as documented.
         let shape = unsafe { slice_mut(shape, 3, "shape") }?;
         for (s, d) in shape.iter_mut().zip(p.policy.contract().input_shape) {
@@ -184,20 +184,20 @@ pub unsafe extern "C" fn tactile_policy_input_shape(
 /// `key` must be a NUL-terminated string; `value` writable for a pointer.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn tactile_policy_metadata(
-    policy: *mut tactile_policy,
+    policy: *const tactile_policy,
     key: *const c_char,
     value: *mut *const c_char,
 ) -> tactile_status {
     guard("tactile_policy_metadata", || {
         // SAFETY: a live handle, used from one thread at a time.
-        let p = unsafe { handle::get(Kind::Policy, policy, "policy") }?;
+        let p = unsafe { handle::get_ref(Kind::Policy, policy, "policy") }?;
         // SAFETY: NUL-terminated as documented.
         let key = unsafe { string(key, "key") }?;
         // SAFETY: writable for a pointer as documented.
         let value = unsafe { out(value, "value") }?;
         let found = p.metadata.get(key).ok_or_else(|| {
             Failure::new(
-                tactile_status::TACTILE_ERR_INVALID_ARGUMENT,
+                crate::status::TACTILE_ERR_INVALID_ARGUMENT,
                 format!("no metadata key {key:?}"),
             )
         })?;
@@ -227,7 +227,7 @@ pub unsafe extern "C" fn tactile_policy_infer(
         let need = p.input.as_slice().len();
         if len != need {
             return Err(Failure::new(
-                tactile_status::TACTILE_ERR_SHAPE,
+                crate::status::TACTILE_ERR_SHAPE,
                 format!(
                     "tensor has {len} floats, the model takes {need} ({:?})",
                     p.input.shape()
@@ -251,7 +251,7 @@ pub(crate) fn take(policy: *mut tactile_policy) -> FfiResult<Box<tactile_policy>
     }
     handle::release(Kind::Policy, policy).ok_or_else(|| {
         Failure::new(
-            tactile_status::TACTILE_ERR_INVALID_HANDLE,
+            crate::status::TACTILE_ERR_INVALID_HANDLE,
             "policy is not a live handle",
         )
     })

@@ -61,7 +61,7 @@ pub unsafe extern "C" fn tactile_recorder_open(
 fn recorder_of(r: &mut tactile_recorder) -> FfiResult<&mut Recorder> {
     r.recorder.as_mut().ok_or_else(|| {
         Failure::new(
-            tactile_status::TACTILE_ERR_INVALID_ARGUMENT,
+            crate::status::TACTILE_ERR_INVALID_ARGUMENT,
             "the recorder is closed",
         )
     })
@@ -93,7 +93,7 @@ pub unsafe extern "C" fn tactile_recorder_write_frame(
         let (rows, cols) = (rows as usize, cols as usize);
         if len != rows * cols * 3 || len == 0 {
             return Err(Failure::new(
-                tactile_status::TACTILE_ERR_SHAPE,
+                crate::status::TACTILE_ERR_SHAPE,
                 format!("{len} bytes for a {rows}x{cols} RGB image"),
             ));
         }
@@ -174,7 +174,7 @@ pub extern "C" fn tactile_recorder_close(recorder: *mut tactile_recorder) -> tac
     guard("tactile_recorder_close", || {
         let mut r = handle::release(Kind::Recorder, recorder).ok_or_else(|| {
             Failure::new(
-                tactile_status::TACTILE_ERR_INVALID_HANDLE,
+                crate::status::TACTILE_ERR_INVALID_HANDLE,
                 "recorder is not a live handle",
             )
         })?;
@@ -237,7 +237,7 @@ pub unsafe extern "C" fn tactile_replay_open(
 /// Non-NULL pointers writable.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn tactile_replay_info(
-    replay: *mut tactile_replay,
+    replay: *const tactile_replay,
     rows: *mut u32,
     cols: *mut u32,
     pairs: *mut u64,
@@ -245,7 +245,7 @@ pub unsafe extern "C" fn tactile_replay_info(
 ) -> tactile_status {
     guard("tactile_replay_info", || {
         // SAFETY: a live handle, one call at a time.
-        let r = unsafe { handle::get(Kind::Replay, replay, "replay") }?;
+        let r = unsafe { handle::get_ref(Kind::Replay, replay, "replay") }?;
         let (h, w) = r.recording.image_size().unwrap_or((0, 0));
         let n = r.recording.frames[0].len().min(r.recording.frames[1].len()) as u64;
         // SAFETY: NULL or writable, as documented.
@@ -285,12 +285,12 @@ pub unsafe extern "C" fn tactile_replay_base(
         let r = unsafe { handle::get(Kind::Replay, replay, "replay") }?;
         let id = self::side(side)?;
         let base = r.recording.base(id).ok_or_else(|| {
-            Failure::new(tactile_status::TACTILE_ERR_INVALID_ARGUMENT, "no frames")
+            Failure::new(crate::status::TACTILE_ERR_INVALID_ARGUMENT, "no frames")
         })?;
         let src = base.image.as_bytes();
         if len != src.len() {
             return Err(Failure::new(
-                tactile_status::TACTILE_ERR_SHAPE,
+                crate::status::TACTILE_ERR_SHAPE,
                 format!("buffer has {len} bytes, an image has {}", src.len()),
             ));
         }
@@ -322,7 +322,7 @@ pub unsafe extern "C" fn tactile_replay_read(
         let want = r.frames[0].image.as_bytes().len();
         if len != want {
             return Err(Failure::new(
-                tactile_status::TACTILE_ERR_SHAPE,
+                crate::status::TACTILE_ERR_SHAPE,
                 format!("buffers have {len} bytes, an image has {want}"),
             ));
         }

@@ -47,7 +47,7 @@ fn read_frame(
     let want = frame.image.as_bytes().len();
     if len != want {
         return Err(Failure::new(
-            tactile_status::TACTILE_ERR_SHAPE,
+            crate::status::TACTILE_ERR_SHAPE,
             format!(
                 "buffer has {len} bytes, a frame has {want} ({}x{}x3)",
                 frame.image.rows(),
@@ -133,7 +133,7 @@ pub unsafe extern "C" fn tactile_synthetic_set_load(
             .all(|v| v.is_finite())
         {
             return Err(Failure::new(
-                tactile_status::TACTILE_ERR_NON_FINITE,
+                crate::status::TACTILE_ERR_NON_FINITE,
                 "load has NaN or infinity",
             ));
         }

@@ -7,65 +7,61 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 
 use sdk::ErrorKind;
 
-/// What a call did. `TACTILE_OK` is 0; every other value is a failure
-/// whose message `tactile_last_error` returns. Values are stable: new
-/// ones are only ever added at the end.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum tactile_status {
-    /// Success.
-    TACTILE_OK = 0,
-    /// An argument is out of its domain.
-    TACTILE_ERR_INVALID_ARGUMENT = 1,
-    /// A required pointer was NULL.
-    TACTILE_ERR_NULL_POINTER = 2,
-    /// A handle is not live (already freed, or never made by this library).
-    TACTILE_ERR_INVALID_HANDLE = 3,
-    /// A buffer, image or tensor has the wrong length or shape.
-    TACTILE_ERR_SHAPE = 4,
-    /// A file could not be read or written.
-    TACTILE_ERR_IO = 5,
-    /// A file's contents are not what they claim to be.
-    TACTILE_ERR_DECODE = 6,
-    /// A sensor failed to deliver a frame.
-    TACTILE_ERR_SENSOR = 7,
-    /// Left and right frames could not be synchronised.
-    TACTILE_ERR_UNSYNCHRONISED = 8,
-    /// Processing was asked for before a base frame was set (tare first).
-    TACTILE_ERR_NOT_TARED = 9,
-    /// A policy model breaks the model contract.
-    TACTILE_ERR_MODEL = 10,
-    /// ONNX Runtime could not be found, loaded or run.
-    TACTILE_ERR_RUNTIME = 11,
-    /// A value that must be finite was NaN or infinite.
-    TACTILE_ERR_NON_FINITE = 12,
-    /// A bug: the library panicked. The handle involved should be freed.
-    TACTILE_ERR_PANIC = 13,
-    /// An internal invariant broke; the handle involved should be freed.
-    TACTILE_ERR_INTERNAL = 14,
-}
+/// What a call did: `TACTILE_OK` (0) or one of the `TACTILE_ERR_*` codes,
+/// whose message `tactile_last_error` returns. A fixed-width integer, not a
+/// C enum (whose width the compiler picks). Values are stable: new ones are
+/// only ever added at the end.
+pub type tactile_status = i32;
 
-use tactile_status::*;
+/// Success.
+pub const TACTILE_OK: tactile_status = 0;
+/// An argument is out of its domain.
+pub const TACTILE_ERR_INVALID_ARGUMENT: tactile_status = 1;
+/// A required pointer was NULL.
+pub const TACTILE_ERR_NULL_POINTER: tactile_status = 2;
+/// A handle is not live (already freed, or never made by this library).
+pub const TACTILE_ERR_INVALID_HANDLE: tactile_status = 3;
+/// A buffer, image or tensor has the wrong length or shape.
+pub const TACTILE_ERR_SHAPE: tactile_status = 4;
+/// A file could not be read or written.
+pub const TACTILE_ERR_IO: tactile_status = 5;
+/// A file's contents are not what they claim to be.
+pub const TACTILE_ERR_DECODE: tactile_status = 6;
+/// A sensor failed to deliver a frame.
+pub const TACTILE_ERR_SENSOR: tactile_status = 7;
+/// Left and right frames could not be synchronised.
+pub const TACTILE_ERR_UNSYNCHRONISED: tactile_status = 8;
+/// Processing was asked for before a base frame was set (tare first).
+pub const TACTILE_ERR_NOT_TARED: tactile_status = 9;
+/// A policy model breaks the model contract.
+pub const TACTILE_ERR_MODEL: tactile_status = 10;
+/// ONNX Runtime could not be found, loaded or run.
+pub const TACTILE_ERR_RUNTIME: tactile_status = 11;
+/// A value that must be finite was NaN or infinite.
+pub const TACTILE_ERR_NON_FINITE: tactile_status = 12;
+/// A bug: the library panicked. The handle involved should be freed.
+pub const TACTILE_ERR_PANIC: tactile_status = 13;
+/// An internal invariant broke; the handle involved should be freed.
+pub const TACTILE_ERR_INTERNAL: tactile_status = 14;
 
-impl From<ErrorKind> for tactile_status {
-    fn from(kind: ErrorKind) -> Self {
-        match kind {
-            ErrorKind::InvalidArgument => TACTILE_ERR_INVALID_ARGUMENT,
-            ErrorKind::Shape => TACTILE_ERR_SHAPE,
-            ErrorKind::Io => TACTILE_ERR_IO,
-            ErrorKind::Decode => TACTILE_ERR_DECODE,
-            ErrorKind::Sensor => TACTILE_ERR_SENSOR,
-            ErrorKind::Unsynchronised => TACTILE_ERR_UNSYNCHRONISED,
-            ErrorKind::NotTared => TACTILE_ERR_NOT_TARED,
-            ErrorKind::Model => TACTILE_ERR_MODEL,
-            ErrorKind::Runtime => TACTILE_ERR_RUNTIME,
-            ErrorKind::NonFinite => TACTILE_ERR_NON_FINITE,
-            // No C entry point drives an SDK embodiment (the host owns its
-            // robot), so none can return this yet; it gets its own status,
-            // added at the end, when one does.
-            ErrorKind::Embodiment => TACTILE_ERR_INTERNAL,
-            _ => TACTILE_ERR_INTERNAL,
-        }
+/// The status of an SDK error kind.
+pub(crate) fn status_of(kind: ErrorKind) -> tactile_status {
+    match kind {
+        ErrorKind::InvalidArgument => TACTILE_ERR_INVALID_ARGUMENT,
+        ErrorKind::Shape => TACTILE_ERR_SHAPE,
+        ErrorKind::Io => TACTILE_ERR_IO,
+        ErrorKind::Decode => TACTILE_ERR_DECODE,
+        ErrorKind::Sensor => TACTILE_ERR_SENSOR,
+        ErrorKind::Unsynchronised => TACTILE_ERR_UNSYNCHRONISED,
+        ErrorKind::NotTared => TACTILE_ERR_NOT_TARED,
+        ErrorKind::Model => TACTILE_ERR_MODEL,
+        ErrorKind::Runtime => TACTILE_ERR_RUNTIME,
+        ErrorKind::NonFinite => TACTILE_ERR_NON_FINITE,
+        // No C entry point drives an SDK embodiment (the host owns its
+        // robot), so none can return this yet; it gets its own status,
+        // added at the end, when one does.
+        ErrorKind::Embodiment => TACTILE_ERR_INTERNAL,
+        _ => TACTILE_ERR_INTERNAL,
     }
 }
 
@@ -91,7 +87,7 @@ impl Failure {
 impl From<sdk::Error> for Failure {
     fn from(e: sdk::Error) -> Self {
         Failure {
-            status: e.kind().into(),
+            status: status_of(e.kind()),
             message: e.to_string(),
         }
     }
@@ -147,7 +143,7 @@ pub extern "C" fn tactile_last_error() -> *const c_char {
 ///
 /// Thread safety: any thread.
 #[unsafe(no_mangle)]
-pub extern "C" fn tactile_status_name(status: i32) -> *const c_char {
+pub extern "C" fn tactile_status_name(status: tactile_status) -> *const c_char {
     let name: &CStr = match status {
         0 => c"TACTILE_OK",
         1 => c"TACTILE_ERR_INVALID_ARGUMENT",

@@ -83,6 +83,10 @@ pub struct Args {
     /// With --json, include every command tick.
     #[arg(long)]
     samples: bool,
+    /// Where the controller's flight log (JSON: the last 2.5 s of command
+    /// ticks up to the stop) goes when a fault stopped the robot.
+    #[arg(long, value_name = "FILE", default_value = "out/flight-log.json")]
+    flight_log: PathBuf,
 }
 
 #[derive(Serialize)]
@@ -96,6 +100,32 @@ struct Output<'a> {
     samples: Option<&'a [tactile_sim::Sample]>,
     #[serde(skip_serializing_if = "Option::is_none")]
     link: Option<Link>,
+    /// The flight log's file, when a fault stopped the robot.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    flight_log: Option<String>,
+}
+
+/// Writes the flight log of the fault that stopped the robot, if one did.
+fn write_flight_log(report: &RunReport, path: &std::path::Path) -> Result<Option<String>> {
+    let Some((hold, records)) = &report.fault_log else {
+        return Ok(None);
+    };
+    #[derive(Serialize)]
+    struct FlightLogFile<'a> {
+        embodiment: &'a str,
+        hold: tactile::controller::Hold,
+        records: &'a [tactile::controller::FlightRecord],
+    }
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let json = serde_json::to_string_pretty(&FlightLogFile {
+        embodiment: &report.embodiment,
+        hold: *hold,
+        records,
+    })?;
+    std::fs::write(path, json).with_context(|| format!("writing {}", path.display()))?;
+    Ok(Some(path.display().to_string()))
 }
 
 /// The bridge link at the end of a udp: run.
@@ -211,6 +241,7 @@ pub fn run(args: &Args) -> Result<()> {
             (report, Some(link))
         }
     };
+    let flight_log = write_flight_log(&report, &args.flight_log)?;
     if args.json {
         return print_json(&Output {
             report: &report,
@@ -219,6 +250,7 @@ pub fn run(args: &Args) -> Result<()> {
             mode: pipeline.mode.name(),
             samples: args.samples.then_some(&report.samples[..]),
             link,
+            flight_log,
         });
     }
     let p = |v: [f64; 3]| format!("({:+.3}, {:+.3}, {:+.3})", v[0], v[1], v[2]);
@@ -255,6 +287,13 @@ pub fn run(args: &Args) -> Result<()> {
             l.sent,
             l.statuses,
             l.receiver_rejected
+        );
+    }
+    if let (Some(path), Some((hold, records))) = (&flight_log, &report.fault_log) {
+        text += &format!(
+            "flight log of the {} stop ({} ticks): {path}\n",
+            serde_json::to_value(hold)?.as_str().unwrap_or("fault"),
+            records.len()
         );
     }
     for f in &report.faults {

@@ -59,12 +59,17 @@ fn a_push_run_reports_the_contract_fields_and_moves_along_tool_x() {
     assert!((end[0] - start[0]).abs() < 0.005 && (end[2] - start[2]).abs() < 0.005);
     assert!(report["max_speed"].as_f64().unwrap() <= 0.2);
     assert_eq!(report["faults"], serde_json::json!([]));
+    assert!(report["flight_log"].is_null(), "no fault, no flight log");
 }
 
 #[test]
-fn a_stale_sensor_fault_is_reported_with_its_stopping_time() {
+fn a_stale_sensor_fault_is_reported_with_its_stopping_time_and_flight_log() {
+    let dir = std::env::temp_dir().join(format!("tactile-flight-{}", std::process::id()));
+    let path = dir.join("log.json");
     let report = json(&tactile(&[
         "run",
+        "--flight-log",
+        path.to_str().unwrap(),
         "--embodiment",
         "sim:panda",
         "--push",
@@ -84,6 +89,29 @@ fn a_stale_sensor_fault_is_reported_with_its_stopping_time() {
     assert_eq!(fault["at_s"], 0.6);
     let ms = fault["stopped_within_ms"].as_f64().expect("stopped");
     assert!(ms <= 100.0, "stopped after {ms} ms");
+    // The flight log shows the last frame, the ramp and the stop.
+    assert_eq!(report["flight_log"], path.to_str().unwrap());
+    let log: Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_eq!(log["hold"], "stale");
+    let records = log["records"].as_array().unwrap();
+    let last = records.last().unwrap();
+    assert_eq!(last["sent"], "stop");
+    assert_eq!(last["hold"], "stale");
+    let capture = |r: &Value| r["capture_ns"].as_u64().unwrap();
+    let newest_frame = records.iter().map(capture).max().unwrap();
+    // The stop came more than 60 ms (the staleness limit) after the newest
+    // frame, and within the 100 ms the fault report says.
+    let after = last["now_ns"].as_u64().unwrap() - newest_frame;
+    assert!(
+        after > 60_000_000 && after < 60_000_000 + 110_000_000,
+        "{after} ns"
+    );
+    let moving = records
+        .iter()
+        .filter(|r| r["hold"] == "none" && r["sent"] == "delta_pose")
+        .count();
+    assert!(moving > 10, "{moving} moving ticks before the stop");
 }
 
 #[test]

@@ -171,6 +171,14 @@ pub struct RunReport {
     /// Every command tick (left out of the JSON by the CLI unless asked).
     #[serde(skip)]
     pub samples: Vec<Sample>,
+    /// The controller's flight log frozen when a fault last stopped the
+    /// robot, and that fault's hold (`None`: no fault stopped it). The CLI
+    /// writes it to a file of its own.
+    #[serde(skip)]
+    pub fault_log: Option<(
+        tactile::controller::Hold,
+        Vec<tactile::controller::FlightRecord>,
+    )>,
 }
 
 /// The world: robot, object, operator, and the two synthetic sensors.
@@ -587,6 +595,10 @@ impl RunLog {
                 })
                 .collect(),
             samples: self.samples,
+            fault_log: controller
+                .command
+                .fault_log()
+                .map(|(hold, log)| (hold, log.iter().copied().collect())),
         }
     }
 }

@@ -126,6 +126,36 @@ fn reads_back_the_frames_it_was_given() {
     assert_eq!(camera.reconnects(), 0);
 }
 
+/// A camera repeating its last image (frozen sensor, driver replaying a
+/// buffer) keeps that image's capture time, so the controller sees it age
+/// and goes stale; the arrival times go on.
+#[test]
+fn a_frozen_camera_keeps_its_last_capture_time() {
+    let mut frames = synthetic_frames(320, 427);
+    let last = frames.last().unwrap().clone();
+    frames.extend(std::iter::repeat_n(last, 4));
+    let path = scratch("frozen.avi");
+    write_video(&path, &frames, 30.0);
+    let mut camera = CameraSensor::open(config(&path)).unwrap();
+    let mut frame = Frame::blank(SensorId::Left, 320, 427);
+    let stamps: Vec<(u64, u64)> = (0..frames.len())
+        .map(|_| {
+            camera.read_into(&mut frame).unwrap();
+            (frame.capture_ns, frame.receive_ns)
+        })
+        .collect();
+    let live = frames.len() - 4;
+    for w in stamps[..live].windows(2) {
+        assert!(w[1].0 > w[0].0, "live frames: new capture times {stamps:?}");
+    }
+    for (k, s) in stamps[live..].iter().enumerate() {
+        assert_eq!(s.0, stamps[live - 1].0, "repeat {k}: {stamps:?}");
+    }
+    for w in stamps.windows(2) {
+        assert!(w[1].1 > w[0].1, "arrival times always advance");
+    }
+}
+
 #[test]
 fn frames_of_another_size_are_resized_to_the_configured_one() {
     let frames = synthetic_frames(160, 214);

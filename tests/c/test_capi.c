@@ -481,12 +481,51 @@ static void test_controller_step(void) {
     }
     CHECK_OK(tactile_controller_resume(c));
     state.position[1] = NAN;
+    memset(&cmd, 0, sizeof cmd);
     CHECK(tactile_controller_step(c, &state, now, &cmd) == TACTILE_ERR_NON_FINITE);
+    CHECK(cmd.kind == TACTILE_COMMAND_STOP && cmd.hold == TACTILE_HOLD_FAULT); /* an error says: stop */
+    memset(&cmd, 0, sizeof cmd);
+    CHECK(tactile_controller_step(c, NULL, now, &cmd) == TACTILE_ERR_NULL_POINTER);
+    CHECK(cmd.kind == TACTILE_COMMAND_STOP);
     CHECK(tactile_controller_feed(c, lc, rc, 5, now, NULL) == TACTILE_ERR_SHAPE);
     CHECK(tactile_controller_new(&opts, NULL, NULL) == TACTILE_ERR_NULL_POINTER);
     tactile_controller_free(c);
     CHECK(tactile_controller_step(c, &state, now, &cmd) == TACTILE_ERR_INVALID_HANDLE);
     free(lb), free(lc), free(rb), free(rc);
+}
+
+/* struct_size below this library's is refused; above it only with a zero
+ * tail (a newer header's fields this library cannot honour are refused,
+ * not ignored); a nested options struct's own size is checked too. */
+static void test_struct_size_rules(void) {
+    union {
+        tactile_pipeline_options o;
+        unsigned char bytes[sizeof(tactile_pipeline_options) + 16];
+    } u;
+    tactile_pipeline *p = NULL;
+    tactile_policy *policy = NULL;
+    tactile_controller *c = NULL;
+    tactile_controller_options copts;
+    char path[1024];
+    memset(&u, 0, sizeof u);
+    CHECK_OK(tactile_pipeline_options_default(&u.o));
+    CHECK(u.o.struct_size == sizeof u.o);
+    u.o.struct_size = sizeof u.o - 4;
+    CHECK(tactile_pipeline_new(&u.o, &p) == TACTILE_ERR_INVALID_ARGUMENT && p == NULL);
+    CHECK(strstr(tactile_last_error(), "struct_size") != NULL);
+    u.o.struct_size = sizeof u;
+    CHECK_OK(tactile_pipeline_new(&u.o, &p));
+    tactile_pipeline_free(p);
+    p = NULL;
+    u.bytes[sizeof u.o + 3] = 1;
+    CHECK(tactile_pipeline_new(&u.o, &p) == TACTILE_ERR_INVALID_ARGUMENT && p == NULL);
+    CHECK(strstr(tactile_last_error(), "newer header") != NULL);
+    snprintf(path, sizeof path, "%s/linear_hhd.onnx", fixtures);
+    CHECK_OK(tactile_policy_load(path, NULL, NULL, &policy));
+    CHECK_OK(tactile_controller_options_default(&copts));
+    copts.pipeline.struct_size = 8;
+    CHECK(tactile_controller_new(&copts, policy, &c) == TACTILE_ERR_INVALID_ARGUMENT && c == NULL);
+    CHECK(strstr(tactile_last_error(), "pipeline.struct_size") != NULL);
 }
 
 /* Dimensions far beyond any camera return a status and allocate nothing
@@ -605,6 +644,7 @@ int main(int argc, char **argv) {
     test_shipped_model_pipeline();
     test_controller_step();
     test_oversized_pipeline();
+    test_struct_size_rules();
     test_synthetic_and_sim();
     test_record_replay();
     if (failures) {

@@ -112,8 +112,19 @@ void test_policy_and_controller() {
         moved = moved || (cmd.kind == TACTILE_COMMAND_DELTA_POSE && cmd.hold == TACTILE_HOLD_NONE);
     }
     CHECK(moved);
+    // The C call takes one length for both images: the wrapper refuses a
+    // right image of another size (it would be read past its end).
+    std::vector<uint8_t> short_right(rc.begin(), rc.begin() + 100);
+    CHECK(status_of([&] { controller.feed(lc, short_right, now); }) == TACTILE_ERR_SHAPE);
+    CHECK(status_of([&] { controller.tare(lb, short_right); }) == TACTILE_ERR_SHAPE);
     controller.stop();
-    CHECK(controller.step(state, now).hold == TACTILE_HOLD_STOPPED);
+    auto stop = controller.step(state, now + 100000000ull);
+    CHECK(stop.kind == TACTILE_COMMAND_STOP && stop.hold == TACTILE_HOLD_STOPPED);
+    auto log = controller.flight_log();
+    // Three steps, the stop (recorded when asked for), the held step.
+    CHECK(log.size() == 5 && log[3].sent == TACTILE_COMMAND_STOP && log.back().hold == TACTILE_HOLD_STOPPED);
+    CHECK(log.front().now_ns == now && log.front().answer_seq == 3);
+    CHECK(controller.flight_log(TACTILE_FLIGHT_LOG_LAST_FAULT).empty());  // a requested stop is no fault
 }
 
 void test_synthetic_threads() {

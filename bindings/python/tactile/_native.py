@@ -38,7 +38,7 @@ STATUS_OK = 0
 STATUS_INVALID_ARGUMENT = 1
 STATUS_INVALID_HANDLE = 3
 
-c_status = ctypes.c_int32  # tactile_status: a C enum, 4 bytes (capi/abi/layout.txt)
+c_status = ctypes.c_int32  # tactile_status: typedef int32_t
 c_float_p = ctypes.POINTER(ctypes.c_float)
 c_uint8_p = ctypes.POINTER(ctypes.c_uint8)
 c_uint32_p = ctypes.POINTER(ctypes.c_uint32)

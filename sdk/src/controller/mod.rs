@@ -346,9 +346,13 @@ impl CommandStage {
         let step_us = t0.elapsed().as_secs_f64() * 1e6;
         record.step_us = step_us;
         self.flight.push(record);
+        // A fault: an error, or a hold that stopped the robot, other than a
+        // requested stop or the wait for a first answer.
         let fault = match &result {
             Err(_) => Some(Hold::None),
-            Ok(r) if r.stopped_robot && r.hold != Hold::Stopped => Some(r.hold),
+            Ok(r) if r.stopped_robot && r.hold != Hold::Stopped && self.last_seq != 0 => {
+                Some(r.hold)
+            }
             Ok(_) => None,
         };
         if fault.is_some() {

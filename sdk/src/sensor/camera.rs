@@ -74,17 +74,46 @@ impl CameraConfig {
     }
 }
 
-/// A camera sensor. Timestamps are taken on the host when a frame arrives
-/// (OpenCV does not expose the driver's capture time portably): both
-/// `capture_ns` and `receive_ns` are that instant.
+/// A camera sensor.
+///
+/// Time stamps, on [`monotonic_ns`]: `receive_ns` is when the frame
+/// arrived. `capture_ns` is the driver's capture time where the backend
+/// gives one on this clock (V4L2: the buffer's time stamp, which Linux
+/// drivers take on `CLOCK_MONOTONIC`, read through `CAP_PROP_POS_MSEC`;
+/// used when it is at most 1 s before arrival and not after it), else the
+/// arrival time. A frame identical, byte for byte, to the one before (a
+/// frozen camera or driver repeating its last buffer: a live image sensor
+/// is never noise-free) keeps the previous frame's `capture_ns`, so the
+/// controller's staleness watchdog sees it age.
 pub struct CameraSensor {
     config: CameraConfig,
     capture: videoio::VideoCapture,
+    /// The backend stamps buffers on the monotonic clock (V4L2).
+    driver_stamps: bool,
     raw: Mat,
     rgb: Mat,
     resized: Mat,
+    /// The previous frame's pixels and capture time (frozen-camera check).
+    previous: Vec<u8>,
+    previous_capture_ns: u64,
     next_seq: u64,
     reconnects: u64,
+}
+
+/// The capture time of a frame that arrived at `arrival_ns`, given the
+/// driver's stamp in milliseconds on the monotonic clock (if any).
+fn capture_time(driver_ms: Option<f64>, arrival_ns: u64) -> u64 {
+    match driver_ms {
+        Some(ms) if ms.is_finite() && ms > 0.0 => {
+            let ns = (ms * 1e6) as u64;
+            if ns <= arrival_ns && arrival_ns - ns <= 1_000_000_000 {
+                ns
+            } else {
+                arrival_ns
+            }
+        }
+        _ => arrival_ns,
+    }
 }
 
 impl CameraSensor {
@@ -93,12 +122,7 @@ impl CameraSensor {
     /// Errors: the size is zero ([`crate::ErrorKind::InvalidArgument`]); the
     /// device or file cannot be opened ([`crate::ErrorKind::Sensor`]).
     pub fn open(config: CameraConfig) -> Result<Self> {
-        if config.rows == 0 || config.cols == 0 {
-            return Err(Error::invalid(
-                "camera size",
-                format!("{}x{} must be non-empty", config.rows, config.cols),
-            ));
-        }
+        crate::frame::RgbImage::check_dims("camera size", config.rows, config.cols)?;
         if let Some(fps) = config.fps {
             if !(fps.is_finite() && fps > 0.0) {
                 return Err(Error::invalid(
@@ -109,6 +133,9 @@ impl CameraSensor {
         }
         let capture = open_capture(&config)?;
         Ok(CameraSensor {
+            driver_stamps: stamps_on_monotonic(&capture),
+            previous: vec![0; config.rows * config.cols * 3],
+            previous_capture_ns: 0,
             config,
             capture,
             raw: Mat::default(),
@@ -156,6 +183,7 @@ impl CameraSensor {
         // Releasing a capture that already failed cannot fail usefully.
         let _ = self.capture.release();
         self.capture = open_capture(&self.config)?;
+        self.driver_stamps = stamps_on_monotonic(&self.capture);
         self.reconnects += 1;
         Ok(())
     }
@@ -204,6 +232,13 @@ impl CameraSensor {
         dst.copy_from_slice(bytes);
         Ok(())
     }
+}
+
+/// Whether the backend's `CAP_PROP_POS_MSEC` is the driver's buffer time
+/// stamp on the monotonic clock (V4L2); for files it is the position in
+/// the file, for other backends unspecified.
+fn stamps_on_monotonic(capture: &videoio::VideoCapture) -> bool {
+    capture.get_backend_name().is_ok_and(|name| name == "V4L2")
 }
 
 fn open_capture(config: &CameraConfig) -> Result<videoio::VideoCapture> {
@@ -268,13 +303,43 @@ impl TactileSensor for CameraSensor {
                 }
             }
         }
-        self.convert_into(frame)?;
         let now = monotonic_ns();
+        let driver_ms = if self.driver_stamps {
+            self.capture.get(videoio::CAP_PROP_POS_MSEC).ok()
+        } else {
+            None
+        };
+        self.convert_into(frame)?;
+        let pixels = frame.image.as_bytes();
+        let frozen = self.next_seq > 0 && pixels == self.previous.as_slice();
+        let capture_ns = if frozen {
+            self.previous_capture_ns
+        } else {
+            capture_time(driver_ms, now)
+        };
+        self.previous.copy_from_slice(pixels);
+        self.previous_capture_ns = capture_ns;
         frame.sensor = self.config.id;
         frame.seq = self.next_seq;
-        frame.capture_ns = now;
+        frame.capture_ns = capture_ns;
         frame.receive_ns = now;
         self.next_seq += 1;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::capture_time;
+
+    #[test]
+    fn the_driver_stamp_is_used_only_when_it_is_plausible() {
+        let arrival = 5_000_000_000u64;
+        assert_eq!(capture_time(Some(4_990.0), arrival), 4_990_000_000);
+        assert_eq!(capture_time(None, arrival), arrival);
+        // From the future, more than a second old, zero, NaN: arrival.
+        for bad in [5_001.0, 3_000.0, 0.0, f64::NAN] {
+            assert_eq!(capture_time(Some(bad), arrival), arrival, "{bad}");
+        }
     }
 }
