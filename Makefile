@@ -14,7 +14,7 @@ CARGO ?= cargo
 VENV_PY := .venv/bin/python
 export ORT_DYLIB_PATH ?= $(CURDIR)/.deps/onnxruntime/lib/libonnxruntime.so
 
-.PHONY: setup demo train train-check test lint bench compare clean lib header check-abi test-c test-cpp test-python install test-install fuzz docs wheel test-wheel
+.PHONY: setup demo train train-check test lint bench compare clean lib header check-abi test-c test-cpp test-python install test-install fuzz docs wheel test-wheel test-under-load
 
 FUZZ_SECONDS ?= 60
 
@@ -68,6 +68,11 @@ test: lint
 	$(CARGO) run --quiet -p tactile-examples --example closed_loop
 	$(MAKE) --no-print-directory test-cpp test-python test-wheel test-install check-abi docs
 	$(MAKE) --no-print-directory fuzz FUZZ_SECONDS=20
+
+# The wall-clock tests three times each while two busy loops occupy both
+# cores (CI's machine is a shared 2-core one). Long: not part of make test.
+test-under-load: setup
+	scripts/under-load.sh 3
 
 # Coverage-guided fuzzing (cargo fuzz, libFuzzer) of each target in turn:
 # the recording reader and the firmware bridge's codec. make test gives each

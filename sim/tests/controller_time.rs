@@ -185,11 +185,15 @@ fn the_same_push_moves_the_robot_at_the_same_speed_at_any_step_rate() {
         for (name, trace) in &runs {
             let speed = speed_after(trace, 1.0);
             eprintln!(
-                "{kind:?} {name}: {speed:.4} m/s, peak {:.4}",
+                "{kind:?} {name}: {speed:.6} m/s ({:+.3} %), peak {:.4}",
+                (speed / reference - 1.0) * 100.0,
                 peak_speed(trace)
             );
+            // Measured: at most 0.09 % from 1x (the jitter run; 0.05 % at
+            // 0.1x). The issue asks for 10 %; 1 % leaves room for other
+            // jitter draws and still sees a 2x error in dt.
             assert!(
-                (speed / reference - 1.0).abs() < 0.10,
+                (speed / reference - 1.0).abs() < 0.01,
                 "{kind:?} {name}: {speed} m/s against {reference} at 1x"
             );
         }

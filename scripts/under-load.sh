@@ -1,0 +1,49 @@
+#!/usr/bin/env bash
+# The tests that measure wall-clock time, run ROUNDS times (default 3)
+# while two busy loops keep both cores of the machine occupied: CI runs on
+# a shared 2-core machine, and these tests must hold there. Prints each
+# run's outcome and fails if any run failed.
+#   scripts/under-load.sh [ROUNDS]
+set -euo pipefail
+ROUNDS="${1:-3}"
+CARGO="${CARGO:-cargo}"
+# One suite per line: cargo test arguments.
+SUITES=(
+    "-p tactile --lib controller::runner"
+    "-p tactile-sim --test realtime --test udp_embodiment"
+    "-p tactile-firmware-bridge --test loopback"
+    "-p tactile-cli --test bridge_cli --test gantry_cli --test run_cli"
+)
+# Build first, unloaded: the load is for the tests, not the compiler.
+for suite in "${SUITES[@]}"; do
+    # shellcheck disable=SC2086
+    $CARGO test --quiet --no-run $suite
+done
+busy=()
+cleanup() { ((${#busy[@]})) && kill "${busy[@]}" 2>/dev/null || true; }
+trap cleanup EXIT
+for _ in 1 2; do
+    (while :; do :; done) &
+    busy+=("$!")
+done
+failed=0
+for round in $(seq 1 "$ROUNDS"); do
+    for suite in "${SUITES[@]}"; do
+        log="$(mktemp)"
+        start=$SECONDS
+        # shellcheck disable=SC2086
+        if $CARGO test --quiet $suite >"$log" 2>&1; then
+            echo "under load, round $round: ok      ($((SECONDS - start)) s) $suite"
+        else
+            echo "under load, round $round: FAILED  ($((SECONDS - start)) s) $suite"
+            grep -E "panicked at|^---- |assert" "$log" | head -20 | sed 's/^/    /'
+            failed=$((failed + 1))
+        fi
+        rm -f "$log"
+    done
+done
+if ((failed)); then
+    echo "under load: $failed of $((ROUNDS * ${#SUITES[@]})) runs failed" >&2
+    exit 1
+fi
+echo "under load: all $((ROUNDS * ${#SUITES[@]})) runs passed"
