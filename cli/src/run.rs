@@ -170,6 +170,10 @@ fn robot(args: &Args) -> Result<Robot> {
     Ok(Robot::Sim(sim_profile(&args.embodiment)?))
 }
 
+/// The staleness limit of a real robot driven by the simulated world's
+/// synthetic sensors, s (see where it is set).
+const HIL_STALE_AFTER_S: f64 = 0.1;
+
 pub fn run(args: &Args) -> Result<()> {
     let robot = robot(args)?;
     let profile = match &robot {
@@ -205,6 +209,14 @@ pub fn run(args: &Args) -> Result<()> {
     let mut config = WorldConfig::new(profile, operator, pipeline);
     config.seed = args.seed;
     config.faults = faults;
+    if !matches!(robot, Robot::Sim(_)) {
+        // A real robot driven by simulated sensors: every frame is rendered
+        // on this host (two synthetic GelSlims, then perception), which a
+        // camera's transport does not cost. Measured with the flight log on
+        // a busy two-core machine: answers 40-90 ms after capture, so the
+        // camera default (60 ms) stopped the robot on every other tick.
+        config.shaping.stale_after_s = HIL_STALE_AFTER_S;
+    }
     let (report, link) = match robot {
         Robot::Sim(_) => (
             run_closed_loop(config, policy, args.seconds).context("closed-loop run")?,
