@@ -14,7 +14,7 @@ CARGO ?= cargo
 VENV_PY := .venv/bin/python
 export ORT_DYLIB_PATH ?= $(CURDIR)/.deps/onnxruntime/lib/libonnxruntime.so
 
-.PHONY: setup demo train train-check test lint bench compare clean lib header check-abi test-c test-cpp test-python install test-install fuzz docs wheel test-wheel test-under-load
+.PHONY: setup demo train train-check test lint bench compare clean lib header check-abi test-c test-c-panics test-c-threads test-cpp test-python install test-install fuzz docs wheel test-wheel test-under-load
 
 FUZZ_SECONDS ?= 60
 
@@ -63,10 +63,12 @@ test: lint
 	@echo "the core alone (tactile --no-default-features): pipeline, policy, controller;" \
 		"skipped there, needing features: pipeline_reference, opencv_parity (record, opencv), gcode_link, gcode_wire, gcode_virtual_printer (gcode)"
 	$(SHARED_ENV) $(CARGO) test -p tactile --no-default-features --quiet
+	@echo "a panic injected in each stage of the SDK (the fault-injection feature, never shipped):"
+	$(CARGO) test -p tactile-sim --features fault-injection --quiet --test realtime a_panic_in_any_stage
 	$(VENV_PY) bench/python_pipeline.py --check
 	TACTILE_BIN=target/debug/tactile $(VENV_PY) -m pytest -q -rs tests/python
 	$(CARGO) run --quiet -p tactile-examples --example closed_loop
-	$(MAKE) --no-print-directory test-cpp test-python test-wheel test-install check-abi docs
+	$(MAKE) --no-print-directory test-cpp test-c-panics test-c-threads test-python test-wheel test-install check-abi docs
 	$(MAKE) --no-print-directory fuzz FUZZ_SECONDS=20
 
 # The wall-clock tests three times each while two busy loops occupy both
@@ -116,6 +118,33 @@ test-c: lib
 	$(CC) -std=c99 $(CWARN) -Iinclude examples/c/pipeline_step.c -o out/pipeline_step \
 		-Lout/lib -ltactile -Wl,-rpath,$(CURDIR)/out/lib
 	out/pipeline_step out/c-fixtures
+
+# A panic injected in each stage of the control path, through the C ABI
+# (tests/c/test_panics.c), against a library built with the fault-injection
+# feature and linked apart in out/lib-faults (never installed or shipped).
+# The shipped build's archive is put back at once.
+test-c-panics: test-c
+	$(CARGO) build --quiet -p tactile-capi --features fault-injection
+	mkdir -p out/lib-faults && cp target/debug/libtactile.a out/lib-faults/libtactile-faults.a
+	$(CARGO) build --quiet -p tactile-capi
+	scripts/link-libtactile.sh debug out/lib-faults out/lib-faults/libtactile-faults.a
+	$(CC) -std=c99 $(CWARN) $(SAN) -g -Iinclude tests/c/test_panics.c -o out/test_panics \
+		-Lout/lib-faults -ltactile -Wl,-rpath,$(CURDIR)/out/lib-faults -lpthread
+	ASAN_OPTIONS=detect_leaks=1 LSAN_OPTIONS=suppressions=$(CURDIR)/tests/c/lsan.supp:print_suppressions=0 \
+		UBSAN_OPTIONS=print_stacktrace=1 out/test_panics out/c-fixtures 2>out/test_panics.stderr \
+		|| { tail -40 out/test_panics.stderr; exit 1; }
+	@grep -c "injected panic" out/test_panics.stderr | sed 's/^/test_panics: panics reported on stderr: /'
+
+# The header's two-thread model (feed on one thread, step on another, the
+# pipeline's worker on) under valgrind's Helgrind: no data race. libtactile's
+# threads meet only in sdk::sync's annotated mutexes; tests/c/valgrind.supp
+# says what else is suppressed (ONNX Runtime's and glibc's internals) and
+# why. (DRD also reads std's futex lock words as races: see safety.md.)
+test-c-threads: test-c
+	$(CC) -std=c99 $(CWARN) -g -Iinclude tests/c/test_two_threads.c -o out/test_two_threads \
+		-Lout/lib -ltactile -Wl,-rpath,$(CURDIR)/out/lib -lpthread -lm
+	valgrind --tool=helgrind --error-exitcode=9 --suppressions=tests/c/valgrind.supp -q \
+		out/test_two_threads out/c-fixtures
 
 # The Python package over ctypes, against the freshly linked library.
 test-python: test-c

@@ -77,16 +77,17 @@
 
 /**
  * `tactile_command.hold`: a frame's `capture_ns` was later than the
- * step's `now_ns` (beyond 10 ms) or earlier than the previous frame's, or
- * `now_ns` went back: the two sides are not on one clock. The robot is
+ * step's `now_ns` (beyond `shaping.clock_tolerance_s`, default 10 ms) or
+ * earlier than the previous frame's, or `now_ns` went back: the two sides
+ * are not on one clock. The robot is
  * stopped at once; holds until `tactile_controller_resume`.
  */
 #define TACTILE_HOLD_CLOCK 4
 
 /**
- * `tactile_command.hold`: a delta-pose robot's reported position is more
- * than 50 mm from the commanded set-point (it did not follow, or the host
- * did not send the commands). The robot is stopped at once; holds until
+ * `tactile_command.hold`: the robot's reported position is more than
+ * `shaping.max_tracking_error_m` (default 50 mm) from the commanded
+ * set-point (it did not follow, or the host did not send the commands). The robot is stopped at once; holds until
  * `tactile_controller_resume`.
  */
 #define TACTILE_HOLD_DIVERGED 5
@@ -205,6 +206,56 @@ typedef struct tactile_synthetic tactile_synthetic;
 typedef int32_t tactile_status;
 
 /**
+ * Velocity shaping and the controller's fault limits (see the SDK's
+ * `ShapingConfig`). Fill it with `tactile_shaping_default`.
+ */
+typedef struct {
+  /**
+   * `sizeof(tactile_shaping)`, set by `tactile_shaping_default`.
+   */
+  uint32_t struct_size;
+  /**
+   * Speeds below this are rest, m/s. Default 0.003.
+   */
+  double deadband_mps;
+  /**
+   * Operating speed limit, m/s (the tighter of this and the robot's). Default 0.15.
+   */
+  double max_speed;
+  /**
+   * Operating acceleration limit, m/s^2. Default 1.0.
+   */
+  double max_accel;
+  /**
+   * Operating jerk limit, m/s^3. Default 100.
+   */
+  double max_jerk;
+  /**
+   * A policy answer older than this (from its frames' capture) is stale, s. Default 0.06.
+   */
+  double stale_after_s;
+  /**
+   * Distance kept from the walls, m. Default 0.002.
+   */
+  double wall_margin_m;
+  /**
+   * How far a frame's `capture_ns` may be after the step's `now_ns`
+   * before it is `TACTILE_HOLD_CLOCK`, s. Default 0.01.
+   */
+  double clock_tolerance_s;
+  /**
+   * How far a robot's reported position may be from the commanded
+   * set-point before it is `TACTILE_HOLD_DIVERGED`, m. Default 0.05.
+   */
+  double max_tracking_error_m;
+  /**
+   * A step more than this after the one before starts afresh from the
+   * reported position (one nominal period), s. Default 0.2.
+   */
+  double max_step_interval_s;
+} tactile_shaping;
+
+/**
  * How to build a pipeline. Initialise with
  * `tactile_pipeline_options_default`, then change fields.
  *
@@ -254,39 +305,14 @@ typedef struct {
 } tactile_pipeline_options;
 
 /**
- * Velocity shaping settings (see the SDK's `ShapingConfig`).
- */
-typedef struct {
-  /**
-   * Speeds below this are rest, m/s. Default 0.003.
-   */
-  double deadband_mps;
-  /**
-   * Operating speed limit, m/s (the tighter of this and the robot's). Default 0.15.
-   */
-  double max_speed;
-  /**
-   * Operating acceleration limit, m/s^2. Default 1.0.
-   */
-  double max_accel;
-  /**
-   * Operating jerk limit, m/s^3. Default 100.
-   */
-  double max_jerk;
-  /**
-   * A policy answer older than this (from its frames' capture) is stale, s. Default 0.06.
-   */
-  double stale_after_s;
-  /**
-   * Distance kept from the walls, m. Default 0.002.
-   */
-  double wall_margin_m;
-} tactile_shaping;
-
-/**
  * The robot as the controller must know it: base frame, metres, seconds.
+ * Fill it with `tactile_robot_from_profile`, then change what differs.
  */
 typedef struct {
+  /**
+   * `sizeof(tactile_robot)`, set by `tactile_robot_from_profile`.
+   */
+  uint32_t struct_size;
   /**
    * `TACTILE_COMMAND_VELOCITY` or `TACTILE_COMMAND_DELTA_POSE`.
    */
@@ -323,8 +349,10 @@ typedef struct {
 
 /**
  * Everything a step-form controller needs. Initialise with
- * `tactile_controller_options_default` (a Panda-like robot), then set
- * `robot` to yours (or fill it with `tactile_robot_from_profile`).
+ * `tactile_controller_options_default` (every part NULL: the defaults),
+ * then point `robot` at yours. The parts are passed by pointer, each with
+ * its own `struct_size`, so each of them can grow in a later version.
+ * They are read during `tactile_controller_new` only.
  */
 typedef struct {
   /**
@@ -332,18 +360,20 @@ typedef struct {
    */
   uint32_t struct_size;
   /**
-   * The pipeline (its `struct_size` must be set too). Its default mode
-   * and representation (`FROM_MODEL`) are the policy's.
+   * The pipeline, or NULL for `tactile_pipeline_options_default`'s,
+   * whose mode and representation (`FROM_MODEL`) are the policy's.
    */
-  tactile_pipeline_options pipeline;
+  const tactile_pipeline_options *pipeline;
   /**
-   * Velocity shaping.
+   * Velocity shaping and fault limits, or NULL for
+   * `tactile_shaping_default`'s.
    */
-  tactile_shaping shaping;
+  const tactile_shaping *shaping;
   /**
-   * The robot.
+   * The robot, or NULL for a Panda-like one
+   * (`tactile_robot_from_profile("panda")`).
    */
-  tactile_robot robot;
+  const tactile_robot *robot;
 } tactile_controller_options;
 
 /**
@@ -653,7 +683,9 @@ typedef struct {
 #define TACTILE_ERR_NON_FINITE 12
 
 /**
- * A bug: the library panicked. The handle involved should be freed.
+ * A bug: the library panicked. A controller that panicked stays stopped
+ * (every step says STOP, other calls return this) until it is freed; any
+ * other handle involved should be freed too.
  */
 #define TACTILE_ERR_PANIC 13
 
@@ -680,8 +712,18 @@ const char *tactile_version(void);
 uint32_t tactile_version_number(void);
 
 /**
- * Fills `options` with the defaults: the default pipeline, the default
- * shaping, and a Panda-like robot. Thread safety: any thread.
+ * Fills `shaping` with the defaults (the values its fields' docs give).
+ * Thread safety: any thread.
+ *
+ * # Safety
+ * `shaping` must be valid for writing one `tactile_shaping`.
+ */
+tactile_status tactile_shaping_default(tactile_shaping *shaping);
+
+/**
+ * Fills `options` with the defaults: its own size and every part NULL
+ * (the default pipeline, shaping and a Panda-like robot). Thread safety:
+ * any thread.
  *
  * # Safety
  * `options` must be valid for writing one `tactile_controller_options`.
@@ -761,13 +803,16 @@ tactile_status tactile_controller_feed(tactile_controller *controller,
  * of every `capture_ns` given to `tactile_controller_feed`. Time is
  * measured: each step integrates over the interval since the step before
  * (call at about `robot.rate_hz`; faster, slower or jittery calls keep the
- * limits per second of real time), and a step more than 0.2 s after the
- * one before starts afresh from `state` (the first step does too). A
- * velocity robot's walls act on `state.position`; a delta-pose robot must
- * report within 50 mm of its commanded set-point (`TACTILE_HOLD_DIVERGED`
- * otherwise). Before any answer was fed the hold is STALE and the first
- * step says STOP. On any error (also `TACTILE_ERR_PANIC`) `command` says
- * STOP with hold FAULT, when `command` is not NULL: send it. Never blocks
+ * limits per second of real time), and a step more than
+ * `shaping.max_step_interval_s` (0.2 s) after the one before starts
+ * afresh from `state` (the first step does too). The walls and the box
+ * guard act on the commanded set-point, which `state.position` must stay
+ * within `shaping.max_tracking_error_m` (50 mm) of
+ * (`TACTILE_HOLD_DIVERGED` otherwise). Before any answer was fed the hold
+ * is STALE and the first step says STOP. On any error (also
+ * `TACTILE_ERR_PANIC`) `command` says STOP with hold FAULT, when
+ * `command` is not NULL: send it. After a panic in any call on this
+ * controller every step says STOP and returns `TACTILE_ERR_PANIC`. Never blocks
  * on the perception side; allocates nothing. Thread safety: the command
  * thread.
  *

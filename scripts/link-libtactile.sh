@@ -1,14 +1,15 @@
 #!/usr/bin/env bash
 # Links libtactile.so from the Rust static library, so that the shared
 # library exports exactly the C API (tactile_*) and carries a SONAME with
-# the major version. Usage: scripts/link-libtactile.sh debug|release OUTDIR
+# the major version. Usage: scripts/link-libtactile.sh debug|release OUTDIR [ARCHIVE]
+# (ARCHIVE: another build of the static library, e.g. the fault-injection one).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 PROFILE="${1:-debug}"
 OUT="${2:-$ROOT/out/lib}"
 VERSION="$(sed -n 's/^version = "\(.*\)"/\1/p' "$ROOT/Cargo.toml" | head -1)"
 MAJOR="${VERSION%%.*}"
-ARCHIVE="$ROOT/target/$PROFILE/libtactile.a"
+ARCHIVE="${3:-$ROOT/target/$PROFILE/libtactile.a}"
 [[ -f "$ARCHIVE" ]] || { echo "link-libtactile: $ARCHIVE missing (cargo build -p tactile-capi first)" >&2; exit 1; }
 mkdir -p "$OUT"
 # Native libraries the static library needs (rustc --print native-static-libs,

@@ -157,7 +157,16 @@ private:
     detail::Handle<tactile_policy, tactile_policy_free> handle_;
 };
 
-/// Controller options with the library's defaults (a Panda-like robot).
+/// Velocity shaping and fault limits with the library's defaults.
+inline tactile_shaping shaping_defaults() {
+    tactile_shaping s;
+    detail::check(tactile_shaping_default(&s));
+    return s;
+}
+
+/// Controller options with the library's defaults: every part NULL (the
+/// default pipeline and shaping, a Panda-like robot). Point `robot` (and
+/// `shaping`, `pipeline`) at structs that outlive the Controller's constructor.
 inline tactile_controller_options controller_defaults() {
     tactile_controller_options o;
     detail::check(tactile_controller_options_default(&o));

@@ -103,3 +103,16 @@ pub(crate) unsafe fn options<T: Copy>(ptr: *const T, default: T, what: &str) -> 
     };
     Ok(value)
 }
+
+/// A nested options struct passed by pointer: NULL takes `default`, else
+/// as [`options`] (its own `struct_size`, so each one can grow).
+///
+/// # Safety
+/// As [`options`], except that NULL is allowed.
+pub(crate) unsafe fn options_or<T: Copy>(ptr: *const T, default: T, what: &str) -> FfiResult<T> {
+    if ptr.is_null() {
+        return Ok(default);
+    }
+    // SAFETY: as the caller promises; non-NULL.
+    unsafe { options(ptr, default, what) }
+}

@@ -2,8 +2,8 @@
 //! robot: it feeds frames and robot state and receives the shaped command)
 //! and in run form (a closed-loop run with a simulated robot).
 
+use sdk::sync::Mutex;
 use std::ffi::c_char;
-use std::sync::Mutex;
 
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use sdk::controller::{CommandStage, Hold, LatestValue, PerceptionStage, ShapingConfig};
@@ -20,7 +20,7 @@ use tactile_sim::{
     reference_policy_model, run_closed_loop,
 };
 
-use crate::args::{options, out, slice, string};
+use crate::args::{options, options_or, out, slice, string};
 use crate::handle::{self, Kind};
 use crate::pipeline::{Declared, load_image, tactile_pipeline_options};
 use crate::policy::{self as policy_api, tactile_policy};
@@ -43,20 +43,24 @@ pub const TACTILE_HOLD_FAULT: u32 = 2;
 /// `tactile_command.hold`: stopped by `tactile_controller_stop`.
 pub const TACTILE_HOLD_STOPPED: u32 = 3;
 /// `tactile_command.hold`: a frame's `capture_ns` was later than the
-/// step's `now_ns` (beyond 10 ms) or earlier than the previous frame's, or
-/// `now_ns` went back: the two sides are not on one clock. The robot is
+/// step's `now_ns` (beyond `shaping.clock_tolerance_s`, default 10 ms) or
+/// earlier than the previous frame's, or `now_ns` went back: the two sides
+/// are not on one clock. The robot is
 /// stopped at once; holds until `tactile_controller_resume`.
 pub const TACTILE_HOLD_CLOCK: u32 = 4;
-/// `tactile_command.hold`: a delta-pose robot's reported position is more
-/// than 50 mm from the commanded set-point (it did not follow, or the host
-/// did not send the commands). The robot is stopped at once; holds until
+/// `tactile_command.hold`: the robot's reported position is more than
+/// `shaping.max_tracking_error_m` (default 50 mm) from the commanded
+/// set-point (it did not follow, or the host did not send the commands). The robot is stopped at once; holds until
 /// `tactile_controller_resume`.
 pub const TACTILE_HOLD_DIVERGED: u32 = 5;
 
 /// The robot as the controller must know it: base frame, metres, seconds.
+/// Fill it with `tactile_robot_from_profile`, then change what differs.
 #[repr(C)]
 #[derive(Debug, Clone, Copy)]
 pub struct tactile_robot {
+    /// `sizeof(tactile_robot)`, set by `tactile_robot_from_profile`.
+    pub struct_size: u32,
     /// `TACTILE_COMMAND_VELOCITY` or `TACTILE_COMMAND_DELTA_POSE`.
     pub command_kind: u32,
     /// Command rate, Hz: the rate the host calls `tactile_controller_step`.
@@ -75,10 +79,13 @@ pub struct tactile_robot {
     pub tool_to_base: [f64; 9],
 }
 
-/// Velocity shaping settings (see the SDK's `ShapingConfig`).
+/// Velocity shaping and the controller's fault limits (see the SDK's
+/// `ShapingConfig`). Fill it with `tactile_shaping_default`.
 #[repr(C)]
 #[derive(Debug, Clone, Copy)]
 pub struct tactile_shaping {
+    /// `sizeof(tactile_shaping)`, set by `tactile_shaping_default`.
+    pub struct_size: u32,
     /// Speeds below this are rest, m/s. Default 0.003.
     pub deadband_mps: f64,
     /// Operating speed limit, m/s (the tighter of this and the robot's). Default 0.15.
@@ -91,23 +98,36 @@ pub struct tactile_shaping {
     pub stale_after_s: f64,
     /// Distance kept from the walls, m. Default 0.002.
     pub wall_margin_m: f64,
+    /// How far a frame's `capture_ns` may be after the step's `now_ns`
+    /// before it is `TACTILE_HOLD_CLOCK`, s. Default 0.01.
+    pub clock_tolerance_s: f64,
+    /// How far a robot's reported position may be from the commanded
+    /// set-point before it is `TACTILE_HOLD_DIVERGED`, m. Default 0.05.
+    pub max_tracking_error_m: f64,
+    /// A step more than this after the one before starts afresh from the
+    /// reported position (one nominal period), s. Default 0.2.
+    pub max_step_interval_s: f64,
 }
 
 /// Everything a step-form controller needs. Initialise with
-/// `tactile_controller_options_default` (a Panda-like robot), then set
-/// `robot` to yours (or fill it with `tactile_robot_from_profile`).
+/// `tactile_controller_options_default` (every part NULL: the defaults),
+/// then point `robot` at yours. The parts are passed by pointer, each with
+/// its own `struct_size`, so each of them can grow in a later version.
+/// They are read during `tactile_controller_new` only.
 #[repr(C)]
 #[derive(Debug, Clone, Copy)]
 pub struct tactile_controller_options {
     /// `sizeof(tactile_controller_options)`, set by the _default function.
     pub struct_size: u32,
-    /// The pipeline (its `struct_size` must be set too). Its default mode
-    /// and representation (`FROM_MODEL`) are the policy's.
-    pub pipeline: tactile_pipeline_options,
-    /// Velocity shaping.
-    pub shaping: tactile_shaping,
-    /// The robot.
-    pub robot: tactile_robot,
+    /// The pipeline, or NULL for `tactile_pipeline_options_default`'s,
+    /// whose mode and representation (`FROM_MODEL`) are the policy's.
+    pub pipeline: *const tactile_pipeline_options,
+    /// Velocity shaping and fault limits, or NULL for
+    /// `tactile_shaping_default`'s.
+    pub shaping: *const tactile_shaping,
+    /// The robot, or NULL for a Panda-like one
+    /// (`tactile_robot_from_profile("panda")`).
+    pub robot: *const tactile_robot,
 }
 
 /// The robot's state as the host reads it, base frame.
@@ -153,18 +173,23 @@ pub struct tactile_perception {
 fn shaping_default() -> tactile_shaping {
     let s = ShapingConfig::default();
     tactile_shaping {
+        struct_size: std::mem::size_of::<tactile_shaping>() as u32,
         deadband_mps: s.deadband_mps,
         max_speed: s.limits.max_speed,
         max_accel: s.limits.max_accel,
         max_jerk: s.limits.max_jerk,
         stale_after_s: s.stale_after_s,
         wall_margin_m: s.wall_margin_m,
+        clock_tolerance_s: s.clock_tolerance_s,
+        max_tracking_error_m: s.max_tracking_error_m,
+        max_step_interval_s: s.max_step_interval_s,
     }
 }
 
 fn robot_of(robot: &RobotDescription) -> tactile_robot {
     let r = robot.tool_to_base.matrix();
     tactile_robot {
+        struct_size: std::mem::size_of::<tactile_robot>() as u32,
         command_kind: match robot.kind {
             CommandKind::Velocity => TACTILE_COMMAND_VELOCITY,
             CommandKind::DeltaPose => TACTILE_COMMAND_DELTA_POSE,
@@ -179,23 +204,31 @@ fn robot_of(robot: &RobotDescription) -> tactile_robot {
     }
 }
 
+/// The robot a controller gets when its options name none: the Panda
+/// profile (the fallback only if the profile table lost it).
+fn robot_default() -> tactile_robot {
+    Profile::by_name("panda")
+        .map(|p| robot_of(&p.robot))
+        .unwrap_or(tactile_robot {
+            struct_size: std::mem::size_of::<tactile_robot>() as u32,
+            command_kind: TACTILE_COMMAND_DELTA_POSE,
+            rate_hz: 100.0,
+            max_speed: 1.0,
+            max_accel: 5.0,
+            max_jerk: 500.0,
+            workspace_min: [-0.25; 3],
+            workspace_max: [0.25; 3],
+            tool_to_base: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        })
+}
+
 impl Default for tactile_controller_options {
     fn default() -> Self {
-        let panda = Profile::by_name("panda").map(|p| robot_of(&p.robot));
         tactile_controller_options {
             struct_size: std::mem::size_of::<Self>() as u32,
-            pipeline: tactile_pipeline_options::default(),
-            shaping: shaping_default(),
-            robot: panda.unwrap_or(tactile_robot {
-                command_kind: TACTILE_COMMAND_DELTA_POSE,
-                rate_hz: 100.0,
-                max_speed: 1.0,
-                max_accel: 5.0,
-                max_jerk: 500.0,
-                workspace_min: [-0.25; 3],
-                workspace_max: [0.25; 3],
-                tool_to_base: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-            }),
+            pipeline: std::ptr::null(),
+            shaping: std::ptr::null(),
+            robot: std::ptr::null(),
         }
     }
 }
@@ -225,6 +258,7 @@ impl Embodiment for HostRobot {
         Ok(self.state)
     }
     fn command(&mut self, command: &Command) -> sdk::Result<()> {
+        sdk::fault_injection::check(sdk::fault_injection::Stage::Embodiment);
         self.command = Some(*command);
         Ok(())
     }
@@ -307,8 +341,23 @@ fn robot_from(r: &tactile_robot) -> FfiResult<HostRobot> {
     })
 }
 
-/// Fills `options` with the defaults: the default pipeline, the default
-/// shaping, and a Panda-like robot. Thread safety: any thread.
+/// Fills `shaping` with the defaults (the values its fields' docs give).
+/// Thread safety: any thread.
+///
+/// # Safety
+/// `shaping` must be valid for writing one `tactile_shaping`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn tactile_shaping_default(shaping: *mut tactile_shaping) -> tactile_status {
+    guard("tactile_shaping_default", || {
+        // SAFETY: as the caller promises; NULL is refused.
+        *unsafe { out(shaping, "shaping") }? = shaping_default();
+        Ok(())
+    })
+}
+
+/// Fills `options` with the defaults: its own size and every part NULL
+/// (the default pipeline, shaping and a Panda-like robot). Thread safety:
+/// any thread.
 ///
 /// # Safety
 /// `options` must be valid for writing one `tactile_controller_options`.
@@ -373,21 +422,23 @@ pub unsafe extern "C" fn tactile_controller_new(
                 "controller options",
             )
         }?;
-        let nested = std::mem::size_of::<tactile_pipeline_options>();
-        if opts.pipeline.struct_size as usize != nested {
-            return Err(Failure::new(
-                crate::status::TACTILE_ERR_INVALID_ARGUMENT,
-                format!(
-                    "controller options: pipeline.struct_size {} is not {nested} (fill the \
-                     options with tactile_controller_options_default)",
-                    opts.pipeline.struct_size
-                ),
-            ));
-        }
-        let pipeline = opts
-            .pipeline
-            .to_config(Declared::of(policy.policy.contract()))?;
-        let s = opts.shaping;
+        // SAFETY: each part is NULL or a size-prefixed struct, as documented.
+        let (pipeline, s, robot) = unsafe {
+            (
+                options_or(
+                    opts.pipeline,
+                    tactile_pipeline_options::default(),
+                    "controller options: pipeline",
+                )?,
+                options_or(
+                    opts.shaping,
+                    shaping_default(),
+                    "controller options: shaping",
+                )?,
+                options_or(opts.robot, robot_default(), "controller options: robot")?,
+            )
+        };
+        let pipeline = pipeline.to_config(Declared::of(policy.policy.contract()))?;
         let shaping = ShapingConfig {
             deadband_mps: s.deadband_mps,
             limits: Limits {
@@ -397,11 +448,11 @@ pub unsafe extern "C" fn tactile_controller_new(
             },
             stale_after_s: s.stale_after_s,
             wall_margin_m: s.wall_margin_m,
-            // Not in tactile_shaping yet (it grows with the 1.0 ABI): the
-            // defaults, documented at TACTILE_HOLD_CLOCK / _DIVERGED.
-            ..ShapingConfig::default()
+            clock_tolerance_s: s.clock_tolerance_s,
+            max_tracking_error_m: s.max_tracking_error_m,
+            max_step_interval_s: s.max_step_interval_s,
         };
-        let mut robot = robot_from(&opts.robot)?;
+        let mut robot = robot_from(&robot)?;
         let stage = CommandStage::new(shaping, &mut robot)?;
         let perception = PerceptionStage::new(pipeline, policy.policy)?;
         let (rows, cols) = (pipeline.image_rows, pipeline.image_cols);
@@ -420,7 +471,7 @@ pub unsafe extern "C" fn tactile_controller_new(
                 }),
                 latest: LatestValue::new(),
             },
-        );
+        )?;
         Ok(())
     })
 }
@@ -442,6 +493,27 @@ unsafe fn controller<'a>(c: *const tactile_controller) -> FfiResult<&'a tactile_
     // from the two allowed threads is sound (and only shared references
     // are made).
     unsafe { handle::get_shared(Kind::Controller, c, "controller") }
+}
+
+/// Locks a half of a controller that no earlier call panicked inside. A
+/// panic latches: the controller refuses work (and every step says STOP)
+/// until it is freed, since its state may be half-updated.
+fn healthy<'a, T>(
+    half: &'a Mutex<T>,
+    c: &tactile_controller,
+) -> FfiResult<sdk::sync::MutexGuard<'a, T>> {
+    if c.perception.is_poisoned() || c.command.is_poisoned() {
+        return Err(Failure::new(
+            crate::status::TACTILE_ERR_PANIC,
+            "an earlier call on this controller panicked: it stays stopped; free it",
+        ));
+    }
+    half.lock().map_err(|_| {
+        Failure::new(
+            crate::status::TACTILE_ERR_PANIC,
+            "an earlier call on this controller panicked: it stays stopped; free it",
+        )
+    })
 }
 
 // The header's promises: a controller's feed and step run on two threads
@@ -470,7 +542,7 @@ pub unsafe extern "C" fn tactile_controller_tare(
     guard("tactile_controller_tare", || {
         // SAFETY: live handle; perception half locked below.
         let c = unsafe { self::controller(controller) }?;
-        let mut guard = c.perception.lock().unwrap_or_else(|e| e.into_inner());
+        let mut guard = healthy(&c.perception, c)?;
         let (stage, pair) = &mut *guard;
         // SAFETY: readable for `len` bytes as documented.
         unsafe { load_image(&mut pair.left.image, left, len, "left image") }?;
@@ -503,7 +575,7 @@ pub unsafe extern "C" fn tactile_controller_feed(
     guard("tactile_controller_feed", || {
         // SAFETY: live handle; perception half locked below.
         let c = unsafe { self::controller(controller) }?;
-        let mut guard = c.perception.lock().unwrap_or_else(|e| e.into_inner());
+        let mut guard = healthy(&c.perception, c)?;
         let (stage, pair) = &mut *guard;
         // SAFETY: readable for `len` bytes as documented.
         unsafe { load_image(&mut pair.left.image, left, len, "left image") }?;
@@ -537,15 +609,19 @@ pub unsafe extern "C" fn tactile_controller_feed(
 /// of every `capture_ns` given to `tactile_controller_feed`. Time is
 /// measured: each step integrates over the interval since the step before
 /// (call at about `robot.rate_hz`; faster, slower or jittery calls keep the
-/// limits per second of real time), and a step more than 0.2 s after the
-/// one before starts afresh from `state` (the first step does too). A
-/// velocity robot's walls act on `state.position`; a delta-pose robot must
-/// report within 50 mm of its commanded set-point (`TACTILE_HOLD_DIVERGED`
-/// otherwise). Before any answer was fed the hold is STALE and the first
-/// step says STOP. On any error (also `TACTILE_ERR_PANIC`) `command` says
-/// STOP with hold FAULT, when `command` is not NULL: send it. Never blocks
-/// on the perception side; allocates nothing. Thread safety: the command
-/// thread.
+/// limits per second of real time), and a step more than
+/// `shaping.max_step_interval_s` (0.2 s) after the one before starts
+/// afresh from `state` (the first step does too). The walls and the box
+/// guard act on the commanded set-point, which `state.position` must stay
+/// within `shaping.max_tracking_error_m` (50 mm) of
+/// (`TACTILE_HOLD_DIVERGED` otherwise). Before any answer was fed the hold
+/// is STALE and the first step says STOP. On any error (also
+/// `TACTILE_ERR_PANIC`) `command` says STOP with hold FAULT, when
+/// `command` is not NULL: send it. After a panic in any call on this
+/// controller every step says STOP and returns `TACTILE_ERR_PANIC`. Never
+/// blocks on the perception side nor on threads making or freeing other
+/// handles (the handle check takes no lock); allocates nothing. Thread
+/// safety: the command thread.
 ///
 /// # Safety
 /// `state` readable, `command` writable.
@@ -587,7 +663,7 @@ pub unsafe extern "C" fn tactile_controller_step(
                 "robot state has NaN or infinity",
             ));
         }
-        let mut side = c.command.lock().unwrap_or_else(|e| e.into_inner());
+        let mut side = healthy(&c.command, c)?;
         let CommandSide {
             stage,
             robot,
@@ -656,7 +732,7 @@ pub unsafe extern "C" fn tactile_controller_resume(
     guard("tactile_controller_resume", || {
         // SAFETY: live handle; command half locked below.
         let c = unsafe { self::controller(controller) }?;
-        let mut side = c.command.lock().unwrap_or_else(|e| e.into_inner());
+        let mut side = healthy(&c.command, c)?;
         let CommandSide {
             stage,
             robot,

@@ -3,49 +3,120 @@
 //! `TACTILE_ERR_INVALID_HANDLE` instead of being dereferenced. (A freed
 //! address that the allocator has reused for a new handle of the same kind
 //! cannot be told apart; the header says so.)
+//!
+//! The record is a fixed table of atomic slots (open addressing): checking
+//! a handle, which every call does (the real-time step too), takes no lock
+//! and never waits for a thread that is making or freeing another handle;
+//! making one allocates nothing beyond the handle itself.
 
-use std::collections::BTreeSet;
-use std::sync::{RwLock, RwLockReadGuard, RwLockWriteGuard};
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use crate::status::{Failure, FfiResult};
 
 /// Kinds of handle, so a pipeline pointer is never taken for a policy.
+/// The value (1-7) is kept in the low bits of the handle's address.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 pub(crate) enum Kind {
-    Pipeline,
-    Policy,
-    Controller,
-    Synthetic,
-    Camera,
-    Recorder,
-    Replay,
+    Pipeline = 1,
+    Policy = 2,
+    Controller = 3,
+    Synthetic = 4,
+    Camera = 5,
+    Recorder = 6,
+    Replay = 7,
 }
 
-/// The live set. Lookups take it shared, so the two threads of a
-/// controller (feed and step) never wait for each other here; only making
-/// and freeing a handle takes it exclusively.
-static LIVE: RwLock<BTreeSet<(Kind, usize)>> = RwLock::new(BTreeSet::new());
+/// How many handles may be live at once.
+pub(crate) const CAPACITY: usize = 1 << 14;
+const EMPTY: usize = 0;
+/// A freed slot: lookups go on past it, registrations may reuse it.
+const FREED: usize = 1;
 
-fn live() -> RwLockReadGuard<'static, BTreeSet<(Kind, usize)>> {
-    LIVE.read().unwrap_or_else(|e| e.into_inner())
+static SLOTS: [AtomicUsize; CAPACITY] = [const { AtomicUsize::new(EMPTY) }; CAPACITY];
+
+/// The slot value of a handle: its address (aligned to 8) with the kind
+/// in the three low bits, never EMPTY or FREED.
+fn key(kind: Kind, ptr: usize) -> usize {
+    ptr | kind as usize
 }
 
-fn live_mut() -> RwLockWriteGuard<'static, BTreeSet<(Kind, usize)>> {
-    LIVE.write().unwrap_or_else(|e| e.into_inner())
+/// Where the probe for `key` starts (Fibonacci hashing of the address).
+fn start(key: usize) -> usize {
+    ((key >> 3).wrapping_mul(0x9E37_79B9_7F4A_7C15) >> (usize::BITS - CAPACITY.trailing_zeros()))
+        & (CAPACITY - 1)
 }
 
-/// Gives `value` out as a handle.
-pub(crate) fn register<T>(kind: Kind, value: T) -> *mut T {
+fn probe(key: usize) -> impl Iterator<Item = &'static AtomicUsize> {
+    let first = start(key);
+    (0..CAPACITY).map(move |i| &SLOTS[(first + i) & (CAPACITY - 1)])
+}
+
+fn is_live(key: usize) -> bool {
+    for slot in probe(key) {
+        match slot.load(Ordering::Acquire) {
+            k if k == key => return true,
+            EMPTY => return false,
+            _ => {}
+        }
+    }
+    false
+}
+
+fn insert(key: usize) -> bool {
+    for slot in probe(key) {
+        let seen = slot.load(Ordering::Relaxed);
+        if (seen == EMPTY || seen == FREED)
+            && slot
+                .compare_exchange(seen, key, Ordering::AcqRel, Ordering::Relaxed)
+                .is_ok()
+        {
+            return true;
+        }
+    }
+    false
+}
+
+fn remove(key: usize) -> bool {
+    for slot in probe(key) {
+        match slot.load(Ordering::Acquire) {
+            k if k == key => {
+                return slot
+                    .compare_exchange(key, FREED, Ordering::AcqRel, Ordering::Relaxed)
+                    .is_ok();
+            }
+            EMPTY => return false,
+            _ => {}
+        }
+    }
+    false
+}
+
+/// Gives `value` out as a handle; `None` (and `value` dropped) when
+/// [`CAPACITY`] handles are live already.
+pub(crate) fn register<T>(kind: Kind, value: T) -> FfiResult<*mut T> {
+    const {
+        assert!(
+            std::mem::align_of::<T>() >= 8,
+            "the kind lives in the low three bits"
+        )
+    };
     let ptr = Box::into_raw(Box::new(value));
-    live_mut().insert((kind, ptr as usize));
-    ptr
+    if insert(key(kind, ptr as usize)) {
+        return Ok(ptr);
+    }
+    // SAFETY: just made by Box::into_raw and never given out.
+    drop(unsafe { Box::from_raw(ptr) });
+    Err(Failure::new(
+        crate::status::TACTILE_ERR_INTERNAL,
+        format!("{CAPACITY} handles are live already: free some"),
+    ))
 }
 
 fn check_live<T>(kind: Kind, ptr: *const T, what: &str) -> FfiResult {
     if ptr.is_null() {
         return Err(Failure::null(what));
     }
-    if !live().contains(&(kind, ptr as usize)) {
+    if !is_live(key(kind, ptr as usize)) {
         return Err(Failure::new(
             crate::status::TACTILE_ERR_INVALID_HANDLE,
             format!(
@@ -64,7 +135,7 @@ fn check_live<T>(kind: Kind, ptr: *const T, what: &str) -> FfiResult {
 pub(crate) unsafe fn get<'a, T>(kind: Kind, ptr: *mut T, what: &str) -> FfiResult<&'a mut T> {
     check_live(kind, ptr, what)?;
     // SAFETY: the pointer came from `register` (Box::into_raw) and has not
-    // been released (it is still in the live set); the caller keeps to the
+    // been released (it is still in the table); the caller keeps to the
     // handle's threading rule, so no other reference is active.
     Ok(unsafe { &mut *ptr })
 }
@@ -98,10 +169,51 @@ pub(crate) unsafe fn get_shared<'a, T: Sync>(
 
 /// Takes a live handle back; `None` for NULL or a handle that is not live.
 pub(crate) fn release<T>(kind: Kind, ptr: *mut T) -> Option<Box<T>> {
-    if ptr.is_null() || !live_mut().remove(&(kind, ptr as usize)) {
+    if ptr.is_null() || !remove(key(kind, ptr as usize)) {
         return None;
     }
     // SAFETY: the pointer came from `register` and was live until the
     // removal just now, which only one caller can win.
     Some(unsafe { Box::from_raw(ptr) })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn handles_are_live_until_released_and_only_as_their_kind() {
+        let a = register(Kind::Pipeline, 7u64).unwrap();
+        let b = register(Kind::Policy, 8u64).unwrap();
+        assert!(check_live(Kind::Pipeline, a, "a").is_ok());
+        assert!(check_live(Kind::Policy, a, "a").is_err());
+        assert!(check_live(Kind::Policy, b, "b").is_ok());
+        assert_eq!(release(Kind::Policy, a), None);
+        assert_eq!(release(Kind::Pipeline, a).map(|v| *v), Some(7));
+        assert!(check_live(Kind::Pipeline, a, "a").is_err());
+        assert_eq!(release(Kind::Pipeline, a), None);
+        assert_eq!(release(Kind::Policy, b).map(|v| *v), Some(8));
+    }
+
+    #[test]
+    fn many_threads_make_and_free_handles_while_others_look_theirs_up() {
+        // Freed slots are reused: far more handles than the table holds pass
+        // through it, from four threads at once.
+        let threads: Vec<_> = (0..4u64)
+            .map(|t| {
+                std::thread::spawn(move || {
+                    let mine = register(Kind::Controller, t).unwrap() as usize;
+                    for i in 0..(CAPACITY as u64) {
+                        let h = register(Kind::Replay, i).unwrap();
+                        assert!(check_live(Kind::Controller, mine as *const u64, "c").is_ok());
+                        assert_eq!(release(Kind::Replay, h).map(|v| *v), Some(i));
+                    }
+                    release(Kind::Controller, mine as *mut u64).map(|v| *v)
+                })
+            })
+            .collect();
+        for (t, thread) in threads.into_iter().enumerate() {
+            assert_eq!(thread.join().unwrap(), Some(t as u64));
+        }
+    }
 }

@@ -21,6 +21,8 @@ pub mod policy;
 pub mod record;
 pub mod sensor;
 pub mod status;
+#[cfg(feature = "fault-injection")]
+mod testing;
 
 use std::ffi::c_char;
 

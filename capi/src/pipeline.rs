@@ -236,7 +236,7 @@ pub unsafe extern "C" fn tactile_pipeline_new(
                 left: RgbImage::new(rows, cols),
                 right: RgbImage::new(rows, cols),
             },
-        );
+        )?;
         Ok(())
     })
 }

@@ -135,7 +135,7 @@ pub unsafe extern "C" fn tactile_policy_load(
             intra_threads: opts.intra_threads as usize,
         };
         let policy = OnnxPolicy::from_bytes(path, &bytes, &config, &onnx)?;
-        *out_policy = handle::register(Kind::Policy, tactile_policy::new(policy));
+        *out_policy = handle::register(Kind::Policy, tactile_policy::new(policy))?;
         Ok(())
     })
 }

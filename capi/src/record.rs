@@ -53,7 +53,7 @@ pub unsafe extern "C" fn tactile_recorder_open(
                 recorder: Some(recorder),
                 frame,
             },
-        );
+        )?;
         Ok(())
     })
 }
@@ -224,7 +224,7 @@ pub unsafe extern "C" fn tactile_replay_open(
                 recording,
                 frames,
             },
-        );
+        )?;
         Ok(())
     })
 }

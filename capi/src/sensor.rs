@@ -97,7 +97,7 @@ pub unsafe extern "C" fn tactile_synthetic_new(
             cols as usize,
         ))?;
         let frame = Frame::blank(id, rows as usize, cols as usize);
-        *out_sensor = handle::register(Kind::Synthetic, tactile_synthetic { sensor, frame });
+        *out_sensor = handle::register(Kind::Synthetic, tactile_synthetic { sensor, frame })?;
         Ok(())
     })
 }
@@ -202,7 +202,7 @@ pub unsafe extern "C" fn tactile_camera_open(
         };
         let sensor = CameraSensor::open(config)?;
         let frame = Frame::blank(id, rows as usize, cols as usize);
-        *out_camera = handle::register(Kind::Camera, tactile_camera { sensor, frame });
+        *out_camera = handle::register(Kind::Camera, tactile_camera { sensor, frame })?;
         Ok(())
     })
 }

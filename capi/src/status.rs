@@ -39,7 +39,9 @@ pub const TACTILE_ERR_MODEL: tactile_status = 10;
 pub const TACTILE_ERR_RUNTIME: tactile_status = 11;
 /// A value that must be finite was NaN or infinite.
 pub const TACTILE_ERR_NON_FINITE: tactile_status = 12;
-/// A bug: the library panicked. The handle involved should be freed.
+/// A bug: the library panicked. A controller that panicked stays stopped
+/// (every step says STOP, other calls return this) until it is freed; any
+/// other handle involved should be freed too.
 pub const TACTILE_ERR_PANIC: tactile_status = 13;
 /// An internal invariant broke; the handle involved should be freed.
 pub const TACTILE_ERR_INTERNAL: tactile_status = 14;
@@ -66,6 +68,7 @@ pub(crate) fn status_of(kind: ErrorKind) -> tactile_status {
 }
 
 /// A failure inside the C layer: a status and its message.
+#[derive(Debug)]
 pub(crate) struct Failure {
     pub(crate) status: tactile_status,
     pub(crate) message: String,

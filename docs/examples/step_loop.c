@@ -113,22 +113,30 @@ int main(int argc, char **argv) {
      * hhd-sfe-pt.onnx was trained on fast preprocessing and takes HHD). */
     TRY(tactile_policy_load(argv[1], NULL, NULL, &policy));
 
-    /* options.pipeline keeps its defaults, TACTILE_MODE_FROM_MODEL and
+    /* options.pipeline and options.shaping stay NULL: the defaults. The
+     * pipeline's are TACTILE_MODE_FROM_MODEL and
      * TACTILE_REPRESENTATION_FROM_MODEL: the policy's pipeline. */
     TRY(tactile_controller_options_default(&options));
-    /* Your robot, in its base frame: metres, seconds. */
-    options.robot.command_kind = TACTILE_COMMAND_DELTA_POSE; /* or TACTILE_COMMAND_VELOCITY */
-    options.robot.rate_hz = 100.0;                           /* you call step at this rate */
-    options.robot.max_speed = 1.0;                           /* m/s */
-    options.robot.max_accel = 5.0;                           /* m/s^2 */
-    options.robot.max_jerk = 500.0;                          /* m/s^3 */
+    /* Your robot, in its base frame: metres, seconds. Start from a profile
+     * (which sets struct_size), then set what differs. */
+    tactile_robot robot;
+    TRY(tactile_robot_from_profile("panda", &robot));
+    robot.command_kind = TACTILE_COMMAND_DELTA_POSE; /* or TACTILE_COMMAND_VELOCITY */
+    robot.rate_hz = 100.0;                           /* you call step at this rate */
+    robot.max_speed = 1.0;                           /* m/s */
+    robot.max_accel = 5.0;                           /* m/s^2 */
+    robot.max_jerk = 500.0;                          /* m/s^3 */
     const double lo[3] = {0.25, -0.25, 0.15}, hi[3] = {0.65, 0.25, 0.55};
     /* The tool points down: tool z = -base z, tool x = base x (row-major). */
     const double tool_to_base[9] = {1, 0, 0, 0, -1, 0, 0, 0, -1};
-    for (int i = 0; i < 3; i++) options.robot.workspace_min[i] = lo[i], options.robot.workspace_max[i] = hi[i];
-    for (int i = 0; i < 9; i++) options.robot.tool_to_base[i] = tool_to_base[i];
-    /* options.shaping keeps its defaults: 0.15 m/s, 1 m/s^2, 100 m/s^3,
-     * stale after 60 ms, 3 mm/s deadband, 2 mm from the walls. */
+    for (int i = 0; i < 3; i++) robot.workspace_min[i] = lo[i], robot.workspace_max[i] = hi[i];
+    for (int i = 0; i < 9; i++) robot.tool_to_base[i] = tool_to_base[i];
+    options.robot = &robot; /* read by tactile_controller_new only */
+    /* The default shaping: 0.15 m/s, 1 m/s^2, 100 m/s^3, stale after
+     * 60 ms, 3 mm/s deadband, 2 mm from the walls; a stop on a clock fault
+     * (10 ms), a robot 50 mm off its set-point, or a 0.2 s gap. To change
+     * it: tactile_shaping shaping; tactile_shaping_default(&shaping);
+     * shaping.max_speed = 0.1; options.shaping = &shaping; */
 
     /* The controller owns the policy from here on, even if this fails. */
     TRY(tactile_controller_new(&options, policy, &controller));
@@ -149,7 +157,7 @@ int main(int argc, char **argv) {
     pthread_t perception;
     if (pthread_create(&perception, NULL, perception_main, controller) != 0) return 1;
 
-    const uint64_t period_ns = (uint64_t)(1e9 / options.robot.rate_hz);
+    const uint64_t period_ns = (uint64_t)(1e9 / robot.rate_hz);
     const uint64_t start_ns = monotonic_ns();
     tactile_robot_state state;
     tactile_command cmd;
@@ -167,7 +175,7 @@ int main(int argc, char **argv) {
         }
         switch (cmd.kind) {
         case TACTILE_COMMAND_DELTA_POSE: robot_move_by(cmd.value); break;
-        case TACTILE_COMMAND_VELOCITY: robot_move_at(cmd.value, 1.0 / options.robot.rate_hz); break;
+        case TACTILE_COMMAND_VELOCITY: robot_move_at(cmd.value, 1.0 / robot.rate_hz); break;
         case TACTILE_COMMAND_STOP: robot_stop_and_hold(); break;
         case TACTILE_COMMAND_NONE: break; /* holding: send nothing */
         }

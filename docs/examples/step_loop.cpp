@@ -33,7 +33,8 @@ int main(int argc, char **argv) try {
     // policy loads with the pipeline its model declares, and the controller
     // runs the policy's.
     auto options = tactile::controller_defaults();
-    options.robot = tactile::robot_profile("panda");  // or fill in your robot's fields
+    auto robot = tactile::robot_profile("panda");  // then change your robot's fields
+    options.robot = &robot;                         // read by the constructor only
     tactile::Controller controller(options, tactile::Policy::load(argv[1]));
     // ANCHOR_END: setup
 
@@ -64,7 +65,7 @@ int main(int argc, char **argv) try {
     } join{cameras_on, perception};
 
     std::array<double, 3> position{0.45, 0.0, 0.35};  // the stand-in robot
-    const auto period = std::chrono::nanoseconds(static_cast<int64_t>(1e9 / options.robot.rate_hz));
+    const auto period = std::chrono::nanoseconds(static_cast<int64_t>(1e9 / robot.rate_hz));
     const auto start = std::chrono::steady_clock::now();
     for (int64_t tick = 1;; ++tick) {
         std::this_thread::sleep_until(start + tick * period);

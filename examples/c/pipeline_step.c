@@ -40,6 +40,7 @@ int main(int argc, char **argv) {
     tactile_policy *policy = NULL;
     tactile_controller *controller = NULL;
     tactile_controller_options options;
+    tactile_robot robot;
     tactile_perception answer;
     tactile_robot_state state;
     tactile_command cmd;
@@ -63,7 +64,8 @@ int main(int argc, char **argv) {
     snprintf(model, sizeof model, "%s/linear_hhd.onnx", argv[1]);
     TRY(tactile_policy_load(model, NULL, NULL, &policy));
     TRY(tactile_controller_options_default(&options));
-    TRY(tactile_robot_from_profile("panda", &options.robot));
+    TRY(tactile_robot_from_profile("panda", &robot));
+    options.robot = &robot; /* read by tactile_controller_new only */
     TRY(tactile_controller_new(&options, policy, &controller)); /* owns the policy now */
     TRY(tactile_controller_tare(controller, lb, rb, IMAGE));
     TRY(tactile_controller_feed(controller, lc, rc, IMAGE, now, &answer));

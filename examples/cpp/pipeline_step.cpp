@@ -33,7 +33,8 @@ int main(int argc, char **argv) try {
                 hhd.size(), hhd[0]);
 
     auto options = tactile::controller_defaults();
-    options.robot = tactile::robot_profile("panda");
+    const auto robot = tactile::robot_profile("panda");
+    options.robot = &robot;  // read by the constructor only
     tactile::Controller controller(options, tactile::Policy::load(model));
     controller.tare(lb, rb);
     uint64_t now = 1000000000ull;

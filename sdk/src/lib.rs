@@ -70,6 +70,7 @@ pub mod clock;
 pub mod controller;
 pub mod embodiment;
 pub mod error;
+pub mod fault_injection;
 pub mod frame;
 #[cfg(feature = "record")]
 pub mod image_io;
@@ -78,5 +79,6 @@ pub mod policy;
 #[cfg(feature = "record")]
 pub mod record;
 pub mod sensor;
+pub mod sync;
 
 pub use error::{EmbodimentFault, Error, ErrorKind, Result};

@@ -189,6 +189,7 @@ impl Embodiment for SimEmbodiment {
     }
 
     fn command(&mut self, command: &Command) -> Result<()> {
+        tactile::fault_injection::check(tactile::fault_injection::Stage::Embodiment);
         let (kind_ok, v) = match command {
             Command::DeltaPose(d) => (
                 self.profile.robot.kind == tactile::embodiment::CommandKind::DeltaPose,

@@ -10,6 +10,7 @@ use tactile::clock::monotonic_ns;
 use tactile::controller::runner::run_realtime;
 use tactile::controller::{CommandStage, PerceptionStage, ShapingConfig};
 use tactile::embodiment::{Capabilities, Command, Embodiment, EmbodimentState, WorkspaceBox};
+use tactile::fault_injection::{Stage, arm};
 use tactile::frame::{Frame, SensorId};
 use tactile::perception::Tensor;
 use tactile::perception::{Mode, PipelineConfig};
@@ -286,9 +287,18 @@ fn without_hanging<T: Send + 'static>(run: impl FnOnce() -> T + Send + 'static) 
 /// A panic in `inject`'s stage: the run returns the error naming the
 /// thread, after the robot was sent a stop, without hanging.
 fn panics_stop_then_error(inject: Inject, want: &str) {
+    panics_stop_then_error_armed(inject, None, want)
+}
+
+/// As [`panics_stop_then_error`], with the SDK's own `armed` stage made to
+/// panic once the rig is set up (needs the fault-injection feature).
+fn panics_stop_then_error_armed(inject: Inject, armed: Option<Stage>, want: &str) {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let (stops, commands_after_stop, error) = without_hanging(move || {
         let (mut perception, mut sensors, mut command, mut robot, _) = setup(inject);
+        if armed.is_some() {
+            assert!(arm(armed), "build with --features fault-injection");
+        }
         let stop = AtomicBool::new(false);
         let result = run_realtime(
             &mut perception,
@@ -298,6 +308,7 @@ fn panics_stop_then_error(inject: Inject, want: &str) {
             Duration::from_secs(5),
             &stop,
         );
+        arm(None);
         let (commands, stops) = robot.sim.counts();
         // Nothing was commanded after the last stop: the stop came last.
         let last_stop = command
@@ -306,6 +317,11 @@ fn panics_stop_then_error(inject: Inject, want: &str) {
             .rposition(|r| r.sent == tactile::controller::Sent::Stop);
         let after = last_stop.map(|k| command.flight_log().len() - 1 - k);
         let _ = commands;
+        // The log of the failure is frozen, ending with the stop.
+        let frozen_last = command
+            .fault_log()
+            .and_then(|(_, log)| log.iter().last().map(|r| r.sent));
+        assert_eq!(frozen_last, Some(tactile::controller::Sent::Stop));
         (stops, after, result.err().map(|e| e.to_string()))
     });
     let error = error.expect("a panic must be an error");
@@ -349,6 +365,22 @@ fn a_panicking_robot_driver_stops_the_robot_and_is_an_error() {
         },
         "command tick panicked",
     );
+}
+
+/// A panic inside each of the SDK's own stages (the camera's read, the
+/// pipeline, the ONNX policy, the command tick, the robot's command), made
+/// by the fault-injection feature: `make test` runs this with
+/// `--features fault-injection`; without it the test is not compiled.
+#[cfg(feature = "fault-injection")]
+#[test]
+fn a_panic_in_any_stage_of_the_sdk_stops_the_robot_and_is_an_error() {
+    for stage in Stage::ALL {
+        let want = match stage {
+            Stage::Sensor | Stage::Perception | Stage::Policy => "perception thread panicked",
+            Stage::Shaping | Stage::Embodiment => "command tick panicked",
+        };
+        panics_stop_then_error_armed(HEALTHY, Some(stage), want);
+    }
 }
 
 /// The loop itself with a panic in the perception stage's place and in the

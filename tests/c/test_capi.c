@@ -305,7 +305,8 @@ static void test_shipped_model_pipeline(void) {
     CHECK_OK(tactile_policy_load(path, &pipeline, NULL, &policy));
     /* A controller with default options runs the policy's pipeline too. */
     CHECK_OK(tactile_controller_options_default(&copts));
-    CHECK(copts.pipeline.mode == TACTILE_MODE_FROM_MODEL);
+    CHECK(copts.struct_size == sizeof copts);
+    CHECK(copts.pipeline == NULL && copts.shaping == NULL && copts.robot == NULL);
     CHECK_OK(tactile_controller_new(&copts, policy, &c));
     tactile_controller_free(c);
     c = NULL;
@@ -323,7 +324,9 @@ static void test_shipped_model_pipeline(void) {
     CHECK(strstr(tactile_last_error(), "tactile.representation") != NULL);
     /* A controller asked for compat around the fast policy is refused. */
     CHECK_OK(tactile_policy_load(path, NULL, NULL, &policy));
-    copts.pipeline.mode = TACTILE_MODE_COMPAT;
+    CHECK_OK(tactile_pipeline_options_default(&pipeline));
+    pipeline.mode = TACTILE_MODE_COMPAT;
+    copts.pipeline = &pipeline;
     CHECK(tactile_controller_new(&copts, policy, &c) == TACTILE_ERR_MODEL);
     CHECK(strstr(tactile_last_error(), "preprocessing") != NULL);
     CHECK(c == NULL);
@@ -413,6 +416,7 @@ static void test_controller_step(void) {
     char path[1024];
     tactile_policy *policy = NULL;
     tactile_controller_options opts;
+    tactile_robot robot;
     tactile_controller *c = NULL;
     tactile_robot_state state;
     tactile_command cmd;
@@ -426,8 +430,10 @@ static void test_controller_step(void) {
     snprintf(path, sizeof path, "%s/linear_hhd.onnx", fixtures);
     CHECK_OK(tactile_policy_load(path, NULL, NULL, &policy));
     CHECK_OK(tactile_controller_options_default(&opts));
-    CHECK_OK(tactile_robot_from_profile("lbr_med", &opts.robot));
-    CHECK(opts.robot.command_kind == TACTILE_COMMAND_DELTA_POSE && opts.robot.rate_hz == 100.0);
+    CHECK_OK(tactile_robot_from_profile("lbr_med", &robot));
+    CHECK(robot.struct_size == sizeof robot);
+    CHECK(robot.command_kind == TACTILE_COMMAND_DELTA_POSE && robot.rate_hz == 100.0);
+    opts.robot = &robot;
     CHECK_OK(tactile_controller_new(&opts, policy, &c)); /* the controller owns the policy now */
     CHECK_OK(tactile_controller_tare(c, lb, rb, IMAGE));
     CHECK_OK(tactile_controller_feed(c, lc, rc, IMAGE, now, &answer));
@@ -523,9 +529,37 @@ static void test_struct_size_rules(void) {
     snprintf(path, sizeof path, "%s/linear_hhd.onnx", fixtures);
     CHECK_OK(tactile_policy_load(path, NULL, NULL, &policy));
     CHECK_OK(tactile_controller_options_default(&copts));
-    copts.pipeline.struct_size = 8;
-    CHECK(tactile_controller_new(&copts, policy, &c) == TACTILE_ERR_INVALID_ARGUMENT && c == NULL);
-    CHECK(strstr(tactile_last_error(), "pipeline.struct_size") != NULL);
+    /* Each part of the controller's options carries its own size. */
+    {
+        tactile_shaping shaping;
+        tactile_robot robot;
+        CHECK_OK(tactile_pipeline_options_default(&u.o));
+        u.o.struct_size = 8;
+        copts.pipeline = &u.o;
+        CHECK(tactile_controller_new(&copts, policy, &c) == TACTILE_ERR_INVALID_ARGUMENT && c == NULL);
+        CHECK(strstr(tactile_last_error(), "pipeline: struct_size 8") != NULL);
+        copts.pipeline = NULL;
+        CHECK_OK(tactile_policy_load(path, NULL, NULL, &policy));
+        CHECK_OK(tactile_shaping_default(&shaping));
+        CHECK(shaping.struct_size == sizeof shaping && shaping.clock_tolerance_s == 0.01 &&
+              shaping.max_tracking_error_m == 0.05 && shaping.max_step_interval_s == 0.2);
+        shaping.struct_size = 8;
+        copts.shaping = &shaping;
+        CHECK(tactile_controller_new(&copts, policy, &c) == TACTILE_ERR_INVALID_ARGUMENT && c == NULL);
+        CHECK(strstr(tactile_last_error(), "shaping: struct_size 8") != NULL);
+        CHECK_OK(tactile_shaping_default(&shaping));
+        shaping.max_tracking_error_m = 0.0; /* must be > 0: the SDK's own check */
+        CHECK_OK(tactile_policy_load(path, NULL, NULL, &policy));
+        CHECK(tactile_controller_new(&copts, policy, &c) == TACTILE_ERR_INVALID_ARGUMENT && c == NULL);
+        CHECK(strstr(tactile_last_error(), "tracking error") != NULL);
+        copts.shaping = NULL;
+        CHECK_OK(tactile_robot_from_profile("panda", &robot));
+        robot.struct_size = 8;
+        copts.robot = &robot;
+        CHECK_OK(tactile_policy_load(path, NULL, NULL, &policy));
+        CHECK(tactile_controller_new(&copts, policy, &c) == TACTILE_ERR_INVALID_ARGUMENT && c == NULL);
+        CHECK(strstr(tactile_last_error(), "robot: struct_size 8") != NULL);
+    }
 }
 
 /* Dimensions far beyond any camera return a status and allocate nothing

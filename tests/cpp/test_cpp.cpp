@@ -92,7 +92,12 @@ void test_policy_and_controller() {
     for (int i = 0; i < 3; ++i) CHECK(std::fabs(velocity[i] - want[i]) < 1e-6f);
 
     auto options = tactile::controller_defaults();
-    options.robot = tactile::robot_profile("gantry3d");
+    const auto robot = tactile::robot_profile("gantry3d");
+    auto shaping = tactile::shaping_defaults();
+    CHECK(shaping.struct_size == sizeof shaping && shaping.max_step_interval_s == 0.2);
+    shaping.max_tracking_error_m = 0.08;
+    options.robot = &robot;
+    options.shaping = &shaping;
     tactile::Controller controller(options, std::move(policy));
     CHECK(policy.get() == nullptr);  // moved into the controller
     auto lb = image("pair01", "left", "base"), lc = image("pair01", "left", "current");

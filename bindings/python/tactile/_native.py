@@ -59,17 +59,22 @@ class PipelineOptions(ctypes.Structure):
 
 class Shaping(ctypes.Structure):
     _fields_ = [
+        ("struct_size", ctypes.c_uint32),
         ("deadband_mps", ctypes.c_double),
         ("max_speed", ctypes.c_double),
         ("max_accel", ctypes.c_double),
         ("max_jerk", ctypes.c_double),
         ("stale_after_s", ctypes.c_double),
         ("wall_margin_m", ctypes.c_double),
+        ("clock_tolerance_s", ctypes.c_double),
+        ("max_tracking_error_m", ctypes.c_double),
+        ("max_step_interval_s", ctypes.c_double),
     ]
 
 
 class Robot(ctypes.Structure):
     _fields_ = [
+        ("struct_size", ctypes.c_uint32),
         ("command_kind", ctypes.c_uint32),
         ("rate_hz", ctypes.c_double),
         ("max_speed", ctypes.c_double),
@@ -84,9 +89,9 @@ class Robot(ctypes.Structure):
 class ControllerOptions(ctypes.Structure):
     _fields_ = [
         ("struct_size", ctypes.c_uint32),
-        ("pipeline", PipelineOptions),
-        ("shaping", Shaping),
-        ("robot", Robot),
+        ("pipeline", ctypes.POINTER(PipelineOptions)),
+        ("shaping", ctypes.POINTER(Shaping)),
+        ("robot", ctypes.POINTER(Robot)),
     ]
 
 
@@ -213,6 +218,7 @@ P = ctypes.POINTER
 PROTOTYPES = {
     "tactile_version": (ctypes.c_char_p, []),
     "tactile_version_number": (ctypes.c_uint32, []),
+    "tactile_shaping_default": (c_status, [P(Shaping)]),
     "tactile_controller_options_default": (c_status, [P(ControllerOptions)]),
     "tactile_robot_from_profile": (c_status, [ctypes.c_char_p, P(Robot)]),
     "tactile_controller_new": (c_status, [P(ControllerOptions), policy_p, P(controller_p)]),

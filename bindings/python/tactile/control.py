@@ -40,7 +40,7 @@ def robot_profile(name):
     to Controller(robot=...)."""
     robot = _native.Robot()
     check(_native.lib().tactile_robot_from_profile(name.encode(), ctypes.byref(robot)))
-    fields = {field: getattr(robot, field) for field, _ in _native.Robot._fields_}
+    fields = {field: getattr(robot, field) for field, _ in _native.Robot._fields_ if field != "struct_size"}
     fields["command_kind"] = _native.COMMAND_KINDS[robot.command_kind]
     for field in _ROBOT_VECTORS:
         fields[field] = tuple(fields[field])
@@ -49,7 +49,7 @@ def robot_profile(name):
 
 def _set_fields(struct, fields, what):
     """Overrides fields of a ctypes struct from a dict, refusing names it does not have."""
-    known = [name for name, _ in struct._fields_]
+    known = [name for name, _ in struct._fields_ if name != "struct_size"]
     for name, value in fields.items():
         if name not in known:
             raise ValueError(f"unknown {what} field {name!r}; known: {', '.join(known)}")
@@ -67,8 +67,9 @@ class Controller(Owned):
 
     `robot`: a profile name or a dict of robot fields (see robot_profile;
     missing fields keep a Panda-like default). `shaping`: overrides of the
-    velocity shaping (deadband_mps, max_speed, max_accel, max_jerk,
-    stale_after_s, wall_margin_m). `mode`/`representation` default to the
+    velocity shaping and fault limits (deadband_mps, max_speed, max_accel,
+    max_jerk, stale_after_s, wall_margin_m, clock_tolerance_s,
+    max_tracking_error_m, max_step_interval_s). `mode`/`representation` default to the
     policy's (the pipeline its model declares); given, they must match it. feed()/tare() (perception) and step()/stop()/resume()
     (commands) may run on two threads at once.
     """
@@ -80,23 +81,29 @@ class Controller(Owned):
         lib = _native.lib()
         options = _native.ControllerOptions()
         check(lib.tactile_controller_options_default(ctypes.byref(options)))
-        options.pipeline = policy.pipeline
+        pipeline = _native.PipelineOptions.from_buffer_copy(policy.pipeline)
         if mode is not None:
-            options.pipeline.mode = choice("mode", mode, _native.MODES)
+            pipeline.mode = choice("mode", mode, _native.MODES)
         if representation is not None:
-            options.pipeline.representation = choice("representation", representation, _native.REPRESENTATIONS)
-        options.pipeline.parallel = int(bool(parallel))
-        if isinstance(robot, str):
-            check(lib.tactile_robot_from_profile(robot.encode(), ctypes.byref(options.robot)))
-        else:
-            _set_fields(options.robot, robot, "robot")
-        _set_fields(options.shaping, shaping or {}, "shaping")
+            pipeline.representation = choice("representation", representation, _native.REPRESENTATIONS)
+        pipeline.parallel = int(bool(parallel))
+        native_robot = _native.Robot()
+        check(lib.tactile_robot_from_profile((robot if isinstance(robot, str) else "panda").encode(),
+                                             ctypes.byref(native_robot)))
+        if not isinstance(robot, str):
+            _set_fields(native_robot, robot, "robot")
+        native_shaping = _native.Shaping()
+        check(lib.tactile_shaping_default(ctypes.byref(native_shaping)))
+        _set_fields(native_shaping, shaping or {}, "shaping")
+        options.pipeline = ctypes.pointer(pipeline)
+        options.shaping = ctypes.pointer(native_shaping)
+        options.robot = ctypes.pointer(native_robot)
         # Everything that can be refused here was: only now does the policy move.
         handle = _native.controller_p()
         check(lib.tactile_controller_new(ctypes.byref(options), policy._hand_over(), ctypes.byref(handle)))
         super().__init__(handle)
-        self.image_shape = (options.pipeline.image_rows, options.pipeline.image_cols, 3)
-        self.rate_hz = options.robot.rate_hz
+        self.image_shape = (pipeline.image_rows, pipeline.image_cols, 3)
+        self.rate_hz = native_robot.rate_hz
         self.last_perception_error = None
         self._perception = _native.Perception()
         self._state = _native.RobotState()

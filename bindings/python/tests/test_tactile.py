@@ -608,6 +608,32 @@ def test_a_controller_for_a_robot_described_by_a_dict(fixtures):
         tactile.Controller(tactile.Policy.load(fixtures.model), robot={"command_kind": "torque"})
 
 
+def test_the_fault_limits_of_the_shaping_reach_the_controller(fixtures):
+    # A robot that reports it never moves: with max_tracking_error_m at 1 mm
+    # the set-point leaves it by more within 30 ticks and the controller
+    # stops; with the default 50 mm (more than 0.3 s at the 0.15 m/s limit)
+    # the same run keeps following.
+    images = fixtures.pair("pair00")
+
+    def holds(shaping):
+        with tactile.Controller(tactile.Policy.load(fixtures.model), robot="panda", shaping=shaping) as c:
+            c.tare(images["left", "base"], images["right", "base"])
+            robot = tactile.robot_profile("panda")
+            centre = np.add(robot["workspace_min"], robot["workspace_max"]) / 2
+            seen = []
+            for i in range(30):
+                now = 1_000_000_000 + i * 10_000_000
+                c.feed(images["left", "current"], images["right", "current"], now)
+                seen.append(c.step(centre, np.zeros(3), now).hold)
+            return seen
+
+    assert "diverged" not in holds({})
+    tight = holds({"max_tracking_error_m": 0.001})
+    assert "diverged" in tight and tight[-1] == "diverged"
+    with pytest.raises(ValueError, match="unknown shaping field 'struct_size'"):
+        tactile.Controller(tactile.Policy.load(fixtures.model), shaping={"struct_size": 8})
+
+
 # --- sensors and the simulated closed loop -----------------------------------------------------
 
 

@@ -4,7 +4,7 @@
 //! one side is faster, and the reader always knows how old its value is
 //! (the sequence number tells it whether anything new arrived).
 
-use std::sync::Mutex;
+use crate::sync::Mutex;
 
 /// One value and how many have been published before it.
 #[derive(Debug, Clone, Copy, PartialEq)]

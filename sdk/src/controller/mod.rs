@@ -261,6 +261,15 @@ impl CommandStage {
         self.fault_hold.map(|h| (h, &self.fault_log))
     }
 
+    /// Freezes the flight log as the log of a fault (hold `None`: an
+    /// error), for a loop that ends on an error outside [`CommandStage::step`]
+    /// (a robot state read after the tick failed, a thread died): call it
+    /// after the stop, so the log ends with the stop.
+    pub fn freeze_fault_log(&mut self) {
+        self.fault_log.copy_from(&self.flight);
+        self.fault_hold = Some(Hold::None);
+    }
+
     /// The hold that stays until [`CommandStage::resume`], if any.
     pub fn latched(&self) -> Option<Hold> {
         self.latched
@@ -338,6 +347,7 @@ impl CommandStage {
         embodiment: &mut dyn Embodiment,
     ) -> Result<StepReport> {
         let t0 = Instant::now();
+        crate::fault_injection::check(crate::fault_injection::Stage::Shaping);
         let mut record = FlightRecord {
             now_ns,
             ..FlightRecord::EMPTY

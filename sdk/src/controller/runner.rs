@@ -182,8 +182,10 @@ fn panicked(what: &'static str) -> crate::error::Error {
 ///
 /// On every exit path the robot is sent a stop first (also when the
 /// perception thread could not start, or panicked), then the perception
-/// thread is told to end and joined, then the first failure is returned:
-/// the command side's, else the stop's, else the perception side's.
+/// thread is told to end and joined, then the flight log is frozen as a
+/// fault's (ending with the stop, see [`super::CommandStage::fault_log`])
+/// and the first failure is returned: the command side's, else the stop's,
+/// else the perception side's.
 ///
 /// Errors: whatever a tick, the stop or `perceive` returned;
 /// [`crate::error::Error::Internal`] for a panic or a thread that did not
@@ -255,6 +257,9 @@ where
                 .unwrap_or_else(|_| Err(panicked("the perception thread panicked"))),
             Err(_) => Err(panicked("cannot start the perception thread")),
         };
+        if commanded.is_err() || stopped.is_err() || perceived.is_err() {
+            command.freeze_fault_log();
+        }
         commanded?;
         stopped?;
         perceived?;

@@ -166,6 +166,7 @@ impl Pipeline {
     /// Errors: either image of the wrong size; a sensor without a base image;
     /// a dead worker thread (the pipeline is then unusable).
     pub fn process(&mut self, left: &RgbImage, right: &RgbImage) -> Result<&Tensor> {
+        crate::fault_injection::check(crate::fault_injection::Stage::Perception);
         let (rows, cols) = (self.config.image_rows, self.config.image_cols);
         left.check_size("left image", rows, cols)?;
         right.check_size("right image", rows, cols)?;

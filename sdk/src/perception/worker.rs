@@ -6,7 +6,9 @@
 //! a thread blocks on one, or when a waiter list grows: a warm tick could
 //! allocate once in a few runs.)
 
-use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::sync::Arc;
+
+use crate::sync::{Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 
 use crate::error::{Error, Result};
@@ -40,8 +42,12 @@ struct AliveGuard<J>(Arc<Shared<J>>);
 
 impl<J> Drop for AliveGuard<J> {
     fn drop(&mut self) {
-        self.0.lock().alive = false;
+        let mut slots = self.0.lock();
+        slots.alive = false;
+        // Notified under the lock, here and below, so the condition
+        // variable's own counter is ordered by the lock too (DRD checks it).
         self.0.changed.notify_all();
+        drop(slots);
     }
 }
 
@@ -87,8 +93,10 @@ impl<J: Send + 'static> Worker<J> {
                         }
                     };
                     work(&mut job);
-                    shared.lock().done = Some(job);
+                    let mut slots = shared.lock();
+                    slots.done = Some(job);
                     shared.changed.notify_all();
+                    drop(slots);
                 }
             })
             .map_err(|_| Error::Internal("cannot start the perception worker thread"))?;
@@ -105,8 +113,8 @@ impl<J: Send + 'static> Worker<J> {
             return Err(STOPPED);
         }
         slots.job = Some(job);
-        drop(slots);
         self.shared.changed.notify_all();
+        drop(slots);
         Ok(())
     }
 
@@ -131,8 +139,10 @@ impl<J: Send + 'static> Worker<J> {
 
 impl<J: Send + 'static> Drop for Worker<J> {
     fn drop(&mut self) {
-        self.shared.lock().shutdown = true;
+        let mut slots = self.shared.lock();
+        slots.shutdown = true;
         self.shared.changed.notify_all();
+        drop(slots);
         if let Some(handle) = self.handle.take() {
             let _ = handle.join();
         }

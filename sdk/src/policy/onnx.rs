@@ -320,6 +320,7 @@ impl Policy for OnnxPolicy {
     }
 
     fn infer(&mut self, tactile: &Tensor) -> Result<Velocity> {
+        crate::fault_injection::check(crate::fault_injection::Stage::Policy);
         if tactile.shape() != self.contract.input_shape {
             return Err(Error::shape(
                 "policy input",

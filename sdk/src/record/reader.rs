@@ -459,6 +459,7 @@ impl TactileSensor for ReplaySensor {
     }
 
     fn read_into(&mut self, frame: &mut Frame) -> Result<()> {
+        crate::fault_injection::check(crate::fault_injection::Stage::Sensor);
         let frames = &self.recording.frames[self.side.index()];
         let Some(recorded) = frames.get(self.next) else {
             return Err(Error::Sensor {

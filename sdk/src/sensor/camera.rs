@@ -279,6 +279,7 @@ impl TactileSensor for CameraSensor {
     }
 
     fn read_into(&mut self, frame: &mut Frame) -> Result<()> {
+        crate::fault_injection::check(crate::fault_injection::Stage::Sensor);
         frame
             .image
             .check_size("camera frame buffer", self.config.rows, self.config.cols)?;

@@ -425,6 +425,7 @@ impl TactileSensor for SyntheticGelSlim {
     }
 
     fn read_into(&mut self, frame: &mut Frame) -> Result<()> {
+        tactile::fault_injection::check(tactile::fault_injection::Stage::Sensor);
         let c = &self.config;
         frame
             .image
