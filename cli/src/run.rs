@@ -6,11 +6,14 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use serde::Serialize;
 use tactile::embodiment::gcode::{GcodeConfig, GcodeGantry};
+use tactile::embodiment::udp::bridge::wire::ReceiverState;
 use tactile::embodiment::udp::{UdpConfig, UdpEmbodiment};
 use tactile::perception::Mode;
+use tactile::record::{Recorder, RecorderOptions};
 use tactile_sim::profile::Profile;
 use tactile_sim::{
-    Fault, GoalSeeking, Operator, RunReport, WorldConfig, run_closed_loop, run_closed_loop_on,
+    Fault, FaultLog, GoalSeeking, Operator, RunFailure, RunReport, WorldConfig, fault_log_json,
+    run_closed_loop, run_closed_loop_on, run_closed_loop_recorded,
 };
 
 use crate::models::closed_loop_policy;
@@ -87,6 +90,11 @@ pub struct Args {
     /// ticks up to the stop) goes when a fault stopped the robot.
     #[arg(long, value_name = "FILE", default_value = "out/flight-log.json")]
     flight_log: PathBuf,
+    /// Record the run (sim: robots): both sensors' frames, the robot's
+    /// twist, pose and the force at the fingers, and the flight log as an
+    /// attachment (flight-log.json) when a fault stopped the robot.
+    #[arg(long, value_name = "FILE.mcap")]
+    record: Option<PathBuf>,
 }
 
 #[derive(Serialize)]
@@ -103,29 +111,36 @@ struct Output<'a> {
     /// The flight log's file, when a fault stopped the robot.
     #[serde(skip_serializing_if = "Option::is_none")]
     flight_log: Option<String>,
+    /// Ctrl-C ended the run early (the robot was stopped).
+    interrupted: bool,
+    /// The recording, when one was made.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    recording: Option<String>,
 }
 
-/// Writes the flight log of the fault that stopped the robot, if one did.
-fn write_flight_log(report: &RunReport, path: &std::path::Path) -> Result<Option<String>> {
-    let Some((hold, records)) = &report.fault_log else {
-        return Ok(None);
-    };
-    #[derive(Serialize)]
-    struct FlightLogFile<'a> {
-        embodiment: &'a str,
-        hold: tactile::controller::Hold,
-        records: &'a [tactile::controller::FlightRecord],
-    }
+/// Writes the flight log of the fault that stopped the robot; returns its path.
+fn write_flight_log(embodiment: &str, log: &FaultLog, path: &std::path::Path) -> Result<String> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    let json = serde_json::to_string_pretty(&FlightLogFile {
-        embodiment: &report.embodiment,
-        hold: *hold,
-        records,
-    })?;
-    std::fs::write(path, json).with_context(|| format!("writing {}", path.display()))?;
-    Ok(Some(path.display().to_string()))
+    std::fs::write(path, fault_log_json(embodiment, log))
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(path.display().to_string())
+}
+
+/// A run on a robot that failed: its flight log written (when the
+/// controller froze one), and the error saying where.
+fn failed_run(failure: RunFailure, embodiment: &str, what: &str, args: &Args) -> anyhow::Error {
+    let written = failure
+        .fault_log
+        .as_ref()
+        .map(|log| write_flight_log(embodiment, log, &args.flight_log));
+    let error = anyhow::Error::new(failure.error);
+    match written {
+        Some(Ok(path)) => error.context(format!("{what} (flight log: {path})")),
+        Some(Err(e)) => error.context(format!("{what} (the flight log was not written: {e:#})")),
+        None => error.context(what.to_string()),
+    }
 }
 
 /// The bridge link at the end of a udp: run.
@@ -176,6 +191,9 @@ const HIL_STALE_AFTER_S: f64 = 0.1;
 
 pub fn run(args: &Args) -> Result<()> {
     let robot = robot(args)?;
+    if args.record.is_some() && !matches!(robot, Robot::Sim(_)) {
+        bail!("--record: only runs on a sim: robot can be recorded so far");
+    }
     let profile = match &robot {
         Robot::Sim(p) | Robot::Gcode(_, p) | Robot::Udp(_, p) => p.clone(),
     };
@@ -217,29 +235,53 @@ pub fn run(args: &Args) -> Result<()> {
         // camera default (60 ms) stopped the robot on every other tick.
         config.shaping.stale_after_s = HIL_STALE_AFTER_S;
     }
+    // A real robot stops on Ctrl-C, and the run reports what it did.
+    let interrupt = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    if !matches!(robot, Robot::Sim(_)) {
+        let flag = interrupt.clone();
+        ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::Relaxed))
+            .context("cannot install the Ctrl-C handler")?;
+    }
     let (report, link) = match robot {
-        Robot::Sim(_) => (
-            run_closed_loop(config, policy, args.seconds).context("closed-loop run")?,
-            None,
-        ),
+        Robot::Sim(_) => match &args.record {
+            None => (
+                run_closed_loop(config, policy, args.seconds).context("closed-loop run")?,
+                None,
+            ),
+            Some(path) => {
+                let mut recorder = Recorder::create(path, RecorderOptions::default())
+                    .with_context(|| format!("--record {}", path.display()))?;
+                let report =
+                    run_closed_loop_recorded(config, policy, args.seconds, Some(&mut recorder))
+                        .context("closed-loop run")?;
+                recorder.finish()?;
+                (report, None)
+            }
+        },
         Robot::Gcode(gcode, _) => {
             let port = gcode.port.clone();
             let mut gantry =
                 GcodeGantry::connect(*gcode).with_context(|| format!("connecting to {port}"))?;
-            (
-                run_closed_loop_on(config, policy, args.seconds, &mut gantry)
-                    .context("closed-loop run on the gantry")?,
-                None,
-            )
+            let report = run_closed_loop_on(config, policy, args.seconds, &mut gantry, &interrupt)
+                .map_err(|f| failed_run(f, "gcode", "closed-loop run on the gantry", args))?;
+            (report, None)
         }
         Robot::Udp(peer, profile) => {
             let mut udp = UdpEmbodiment::connect(UdpConfig::for_robot(peer, &profile.robot))
                 .with_context(|| format!("cannot connect to the bridge receiver at {peer}"))?;
-            let report = run_closed_loop_on(config, policy, args.seconds, &mut udp)
-                .context("closed-loop run over the bridge")?;
-            // Let the stop's status arrive.
-            std::thread::sleep(std::time::Duration::from_millis(20));
-            let l = udp.link();
+            let report = run_closed_loop_on(config, policy, args.seconds, &mut udp, &interrupt)
+                .map_err(|f| failed_run(f, "udp", "closed-loop run over the bridge", args))?;
+            // The run ended with a stop: wait (briefly) for the receiver's
+            // status saying it applied it, so the report is its final word.
+            // A fixed sleep lost that race on a busy machine.
+            let deadline = std::time::Instant::now() + std::time::Duration::from_millis(500);
+            let mut l = udp.link();
+            while l.receiver != ReceiverState::StoppedByCommand
+                && std::time::Instant::now() < deadline
+            {
+                std::thread::sleep(std::time::Duration::from_millis(2));
+                l = udp.link();
+            }
             let link = Link {
                 peer: peer.to_string(),
                 state: format!("{:?}", l.state).to_lowercase(),
@@ -253,7 +295,11 @@ pub fn run(args: &Args) -> Result<()> {
             (report, Some(link))
         }
     };
-    let flight_log = write_flight_log(&report, &args.flight_log)?;
+    let flight_log = match &report.fault_log {
+        Some(log) => Some(write_flight_log(&report.embodiment, log, &args.flight_log)?),
+        None => None,
+    };
+    let interrupted = interrupt.load(std::sync::atomic::Ordering::Relaxed);
     if args.json {
         return print_json(&Output {
             report: &report,
@@ -263,6 +309,8 @@ pub fn run(args: &Args) -> Result<()> {
             samples: args.samples.then_some(&report.samples[..]),
             link,
             flight_log,
+            interrupted,
+            recording: args.record.as_ref().map(|p| p.display().to_string()),
         });
     }
     let p = |v: [f64; 3]| format!("({:+.3}, {:+.3}, {:+.3})", v[0], v[1], v[2]);
@@ -289,6 +337,12 @@ pub fn run(args: &Args) -> Result<()> {
         report.perception_p50_us / 1e3,
         report.policy_p50_us,
     );
+    if interrupted {
+        text += &format!(
+            "interrupted (Ctrl-C) after {:.2} s: the robot was stopped\n",
+            report.seconds
+        );
+    }
     if let Some(l) = &link {
         text += &format!(
             "bridge {}: link {}, receiver {}, applied #{} of {} sent, {} statuses, receiver refused {}\n",

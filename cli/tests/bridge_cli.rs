@@ -47,19 +47,24 @@ fn receiver(
     (rx, out, addr)
 }
 
-/// `tactile run` with a 3 N push on the robot behind `addr`, and `extra`.
+/// `tactile run` with a 3 N push on the robot behind `addr`, and `extra`
+/// (a flight log, if any, goes to the temporary directory unless `extra`
+/// says where).
 fn udp_run(addr: &str, extra: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_tactile"))
-        .args([
-            "run",
-            "--embodiment",
-            &format!("udp:{addr}"),
-            "--push",
-            "3,0,0",
-        ])
-        .args(extra)
-        .output()
-        .expect("run tactile")
+    let default_log =
+        std::env::temp_dir().join(format!("tactile-udp-flight-{}.json", std::process::id()));
+    let mut run = Command::new(env!("CARGO_BIN_EXE_tactile"));
+    run.args([
+        "run",
+        "--embodiment",
+        &format!("udp:{addr}"),
+        "--push",
+        "3,0,0",
+    ]);
+    if !extra.contains(&"--flight-log") {
+        run.arg("--flight-log").arg(&default_log);
+    }
+    run.args(extra).output().expect("run tactile")
 }
 
 #[test]
@@ -153,8 +158,17 @@ fn a_receiver_that_dies_mid_run_ends_the_run_with_one_line() {
     let _one = ONE_RUN.lock().unwrap_or_else(|e| e.into_inner());
     // The receiver quits after 1.5 s; the run asks for 10 s.
     let (mut rx, _out, addr) = receiver("1.5", &[]);
+    let log_path = std::env::temp_dir().join(format!("tactile-flight-{}.json", std::process::id()));
     let started = std::time::Instant::now();
-    let run = udp_run(&addr, &["--seconds", "10"]);
+    let run = udp_run(
+        &addr,
+        &[
+            "--seconds",
+            "10",
+            "--flight-log",
+            log_path.to_str().unwrap(),
+        ],
+    );
     let took = started.elapsed();
     let _ = rx.wait();
     let err = String::from_utf8_lossy(&run.stderr);
@@ -163,4 +177,68 @@ fn a_receiver_that_dies_mid_run_ends_the_run_with_one_line() {
     assert_eq!(err.trim_end().lines().count(), 1, "{err}");
     // It ends when the link goes (200 ms without status), not at 10 s.
     assert!(took.as_secs_f64() < 5.0, "took {took:?}");
+    // The error names the flight log, whose last tick is the stop.
+    assert!(
+        err.contains(&format!("flight log: {}", log_path.display())),
+        "{err}"
+    );
+    let log: Value = serde_json::from_slice(&std::fs::read(&log_path).unwrap()).unwrap();
+    let _ = std::fs::remove_file(&log_path);
+    let records = log["records"].as_array().unwrap();
+    assert!(records.len() > 10, "{} records", records.len());
+    assert_eq!(records.last().unwrap()["sent"], "stop", "{log}");
+    assert!(
+        records[..records.len() - 1]
+            .iter()
+            .any(|r| r["sent"] == "delta_pose" || r["sent"] == "velocity"),
+        "the log shows the run before the stop"
+    );
+}
+
+/// Ctrl-C (SIGINT) during a run on a robot: the robot is sent a stop, the
+/// run reports what it did and exits cleanly.
+#[test]
+fn ctrl_c_stops_the_robot_and_ends_the_run_cleanly() {
+    let _one = ONE_RUN.lock().unwrap_or_else(|e| e.into_inner());
+    let (mut rx, _out, addr) = receiver("20", &[]);
+    let run = Command::new(env!("CARGO_BIN_EXE_tactile"))
+        .args([
+            "run",
+            "--embodiment",
+            &format!("udp:{addr}"),
+            "--push",
+            "3,0,0",
+            "--seconds",
+            "10",
+            "--json",
+            "--flight-log",
+        ])
+        .arg(std::env::temp_dir().join(format!("tactile-ctrl-c-{}.json", std::process::id())))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run tactile");
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    let interrupted = Command::new("kill")
+        .args(["-INT", &run.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(interrupted.success());
+    let started = std::time::Instant::now();
+    let run = run.wait_with_output().unwrap();
+    let took = started.elapsed();
+    let _ = rx.kill();
+    let _ = rx.wait();
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{err}");
+    assert!(took.as_secs_f64() < 3.0, "took {took:?} to stop");
+    let report: Value = serde_json::from_slice(&run.stdout).unwrap();
+    assert_eq!(report["interrupted"], true, "{report}");
+    let seconds = report["seconds"].as_f64().unwrap();
+    assert!(seconds > 0.5 && seconds < 5.0, "ran {seconds} s");
+    // The stop reached the receiver before the run ended.
+    assert_eq!(
+        report["link"]["receiver_state"], "StoppedByCommand",
+        "{report}"
+    );
 }

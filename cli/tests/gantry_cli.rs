@@ -52,8 +52,13 @@ fn jog_into_the_box_then_a_closed_loop_push_moves_the_gantry_along_tool_x() {
     // The same closed loop as sim:gantry3d, on the printer: a 1 N push
     // along tool x (base y on the gantry3d) with the reference policy.
     let spec = format!("gcode:{},cadence_ms=50,window=3", vp.path);
+    // A flight log (if a fault stopped the gantry) goes to the temp dir.
+    let log =
+        std::env::temp_dir().join(format!("tactile-gantry-flight-{}.json", std::process::id()));
     let run = json(&tactile(&[
         "run",
+        "--flight-log",
+        log.to_str().unwrap(),
         "--embodiment",
         &spec,
         "--push",

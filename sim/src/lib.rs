@@ -35,11 +35,11 @@ mod world;
 pub use demo::{DemoReport, record_demonstration};
 pub use embodiment::SimEmbodiment;
 pub use object::GraspedObject;
-pub use on_robot::run_closed_loop_on;
+pub use on_robot::{RunFailure, run_closed_loop_on};
 pub use operator::{GoalSeeking, Operator, Tour};
 pub use profile::{DEMONSTRATION_DAMPING, Profile, Viscous};
 pub use reference_policy::reference_policy_model;
 pub use world::{
-    Fault, FaultKind, FaultReport, RunReport, Sample, World, WorldConfig, run_closed_loop,
-    run_closed_loop_recorded,
+    FLIGHT_LOG_ATTACHMENT, Fault, FaultKind, FaultLog, FaultReport, RunReport, Sample, World,
+    WorldConfig, fault_log_json, run_closed_loop, run_closed_loop_recorded,
 };

@@ -2,9 +2,11 @@
 //! object and the synthetic sensors are simulated ([`World`]), the robot
 //! behind an [`Embodiment`] moves.
 
+use std::sync::atomic::AtomicBool;
+
 use nalgebra::Vector3;
 
-use super::world::{Fault, FaultKind, RunLog, RunReport, World, WorldConfig};
+use super::world::{Fault, FaultKind, FaultLog, RunLog, RunReport, World, WorldConfig};
 use tactile::controller::runner::{LoopClock, run_loop};
 use tactile::controller::{LatestValue, StepReport, TactileCompliance, TactileVelocity};
 use tactile::embodiment::Embodiment;
@@ -30,22 +32,22 @@ use tactile::sensor::FramePair;
 /// busy reader (counted in [`RunReport::frames_skipped`]).
 ///
 /// The run starts where `robot` is (it must be inside its workspace) and
-/// ends with `robot` stopped, also on error.
+/// ends with `robot` stopped, also on error, and early when `interrupt` is
+/// set (a Ctrl-C handler's flag): the report then covers the run so far.
 ///
 /// Errors: the controller cannot be built; `robot` faults or refuses a
 /// command ([`tactile::ErrorKind::Embodiment`] and others), after it was
-/// stopped.
+/// stopped. The error carries the flight log the controller froze when it
+/// stopped the robot for it, if it had begun.
 pub fn run_closed_loop_on<P: Policy>(
     mut config: WorldConfig,
     policy: P,
     seconds: f64,
     robot: &mut dyn Embodiment,
-) -> Result<RunReport> {
+    interrupt: &AtomicBool,
+) -> std::result::Result<RunReport, RunFailure> {
     if !(seconds.is_finite() && seconds > 0.0) {
-        return Err(Error::invalid(
-            "seconds",
-            format!("{seconds} must be positive"),
-        ));
+        return Err(Error::invalid("seconds", format!("{seconds} must be positive")).into());
     }
     let first = robot.state()?;
     config.start = Some(first.position);
@@ -57,11 +59,45 @@ pub fn run_closed_loop_on<P: Policy>(
     let pipeline = config.pipeline;
     let mut world = World::new(config)?;
     let mut controller = TactileCompliance::new(pipeline, policy, shaping, robot)?;
-    let mut report = run_on(&mut world, &mut controller, seconds, robot, &faults)?;
+    let run = run_on(
+        &mut world,
+        &mut controller,
+        seconds,
+        robot,
+        &faults,
+        interrupt,
+    );
+    let mut report = run.map_err(|error| RunFailure {
+        error,
+        fault_log: controller
+            .command
+            .fault_log()
+            .map(|(hold, log)| (hold, log.iter().copied().collect())),
+    })?;
     // Where the robot came to rest, after the stop (not where it was at
     // the last command tick).
     report.final_position = robot.state()?.position.into();
     Ok(report)
+}
+
+/// A run on a robot that ended in an error.
+#[derive(Debug, thiserror::Error)]
+#[error("{error}")]
+pub struct RunFailure {
+    /// What went wrong.
+    pub error: Error,
+    /// The flight log frozen when the controller stopped the robot for it
+    /// (`None`: the run failed before the controller had begun).
+    pub fault_log: Option<FaultLog>,
+}
+
+impl From<Error> for RunFailure {
+    fn from(error: Error) -> Self {
+        RunFailure {
+            error,
+            fault_log: None,
+        }
+    }
 }
 
 /// What the two threads of [`run_on`] share: the robot's newest report for
@@ -86,6 +122,7 @@ fn run_on<P: Policy>(
     seconds: f64,
     robot: &mut dyn Embodiment,
     faults: &[Fault],
+    interrupt: &AtomicBool,
 ) -> Result<RunReport> {
     let (rows, cols) = (
         world.config().pipeline.image_rows,
@@ -147,7 +184,6 @@ fn run_on<P: Policy>(
     let mut skipped = 0;
     let mut published_tare = false;
     let dt_ns = (world.config().physics_dt_s * 1e9).round() as u64;
-    let never = std::sync::atomic::AtomicBool::new(false);
     // The world's thread paces physics to the wall clock, renders the
     // sensors when a frame is due and runs perception and the policy.
     let perceive = |latest: &LatestValue<TactileVelocity>| -> Result<bool> {
@@ -189,12 +225,14 @@ fn run_on<P: Policy>(
         log.command_tick(t_s, report, &state.position, &human_force);
         Ok(())
     };
-    let looped = run_loop(perceive, command, robot, clock, &never, after_tick)?;
+    let looped = run_loop(perceive, command, robot, clock, interrupt, after_tick)?;
     log.frames = frames;
     log.frames_skipped = skipped;
     log.missed = looped.missed_deadlines;
     let released = lock(&twin).released;
     let last = robot.state()?.position;
     let name = robot.name().to_string();
-    Ok(log.report(name, seconds, controller, last, released))
+    // Interrupted: the seconds actually run.
+    let ran_s = (clock.now_ns().min(clock.end_ns) - t0_ns) as f64 * 1e-9;
+    Ok(log.report(name, ran_s.min(seconds), controller, last, released))
 }

@@ -175,10 +175,34 @@ pub struct RunReport {
     /// robot, and that fault's hold (`None`: no fault stopped it). The CLI
     /// writes it to a file of its own.
     #[serde(skip)]
-    pub fault_log: Option<(
-        tactile::controller::Hold,
-        Vec<tactile::controller::FlightRecord>,
-    )>,
+    pub fault_log: Option<FaultLog>,
+}
+
+/// A flight log frozen when a fault stopped the robot, and that fault's hold.
+pub type FaultLog = (
+    tactile::controller::Hold,
+    Vec<tactile::controller::FlightRecord>,
+);
+
+/// The name of the flight log attached to a recording (an MCAP attachment).
+pub const FLIGHT_LOG_ATTACHMENT: &str = "flight-log.json";
+
+/// A fault log as JSON (`embodiment`, `hold`, `records` oldest first), as
+/// `tactile run` writes it and a recording attaches it.
+pub fn fault_log_json(embodiment: &str, log: &FaultLog) -> Vec<u8> {
+    #[derive(serde::Serialize)]
+    struct FlightLogFile<'a> {
+        embodiment: &'a str,
+        hold: tactile::controller::Hold,
+        records: &'a [tactile::controller::FlightRecord],
+    }
+    // Plain numbers, strings and enums: serialising cannot fail.
+    serde_json::to_vec_pretty(&FlightLogFile {
+        embodiment,
+        hold: log.0,
+        records: &log.1,
+    })
+    .unwrap_or_default()
 }
 
 /// The world: robot, object, operator, and the two synthetic sensors.
@@ -380,7 +404,8 @@ pub fn run_closed_loop<P: Policy>(
 /// As [`run_closed_loop`], also writing the trial to `recorder`: both
 /// sensors' frames (and the base pair), and at every command tick the
 /// robot's twist (tool frame), pose (base frame) and the force at the
-/// fingers (tool frame).
+/// fingers (tool frame). When a fault stopped the robot, the flight log is
+/// attached too ([`FLIGHT_LOG_ATTACHMENT`], [`fault_log_json`]).
 pub fn run_closed_loop_recorded<P: Policy>(
     config: WorldConfig,
     policy: P,
@@ -464,7 +489,15 @@ pub fn run_closed_loop_recorded<P: Policy>(
     }
     let last = world.robot.state()?.position;
     let name = world.config.profile.robot.name.to_string();
-    Ok(log.report(name, seconds, &controller, last, world.operator.released()))
+    let report = log.report(name, seconds, &controller, last, world.operator.released());
+    if let (Some(rec), Some(fault_log)) = (recorder, &report.fault_log) {
+        rec.attach_json(
+            world.time_ns(),
+            FLIGHT_LOG_ATTACHMENT,
+            &fault_log_json(&report.embodiment, fault_log),
+        )?;
+    }
+    Ok(report)
 }
 
 /// What a closed loop measures as it runs, for its [`RunReport`].

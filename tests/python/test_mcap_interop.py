@@ -75,6 +75,30 @@ def test_tactile_recordings_decode_with_the_python_mcap_readers(recorded):
     assert abs(np.linalg.norm(q) - 1) < 1e-9
 
 
+def test_a_recorded_run_that_a_fault_stopped_carries_its_flight_log(tmp_path):
+    # The sensors stop at 0.8 s: the controller ramps down and stops the
+    # robot, freezes its flight log, and the recording attaches it.
+    path, log_file = tmp_path / "run.mcap", tmp_path / "log.json"
+    report = tactile("run", "--embodiment", "sim:panda", "--push", "3,0,0", "--seconds", "1.5",
+                     "--fault", "stale-sensor@0.8", "--record", path, "--flight-log", log_file, "--json")
+    assert report["recording"] == str(path) and report["flight_log"] == str(log_file)
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        attachments = list(reader.iter_attachments())
+        topics = {channel.topic for _, channel, _ in reader.iter_messages()}
+    assert [(a.name, a.media_type) for a in attachments] == [("flight-log.json", "application/json")]
+    log = json.loads(attachments[0].data)
+    assert log == json.loads(log_file.read_text())
+    assert log["hold"] == "stale" and log["records"][-1]["sent"] == "stop"
+    assert any(r["sent"] == "delta_pose" for r in log["records"]), "the ramp before the stop"
+    assert {"/gelslim/left/image", "/gelslim/right/image", "/robot/ee_pose"} <= topics
+    # A run that no fault stopped attaches nothing.
+    healthy = tmp_path / "healthy.mcap"
+    tactile("run", "--embodiment", "sim:panda", "--push", "3,0,0", "--seconds", "0.5", "--record", healthy, "--json")
+    with open(healthy, "rb") as f:
+        assert list(make_reader(f).iter_attachments()) == []
+
+
 def write_python_recording(path, frames=12, with_base=False, reorder=False, codec=None):
     """A recording made by mcap-ros2-support from the bundled PNG pairs; with
     `codec` ("png" or "jpeg") the images are OpenCV-encoded

@@ -187,6 +187,25 @@ impl<W: Write + Seek> Recorder<W> {
         self.put(self.wrench, t_ns, t_ns)
     }
 
+    /// Attaches a JSON document named `name` (an MCAP attachment of media
+    /// type `application/json`), such as the controller's flight log when a
+    /// fault stopped the robot during the recording.
+    pub fn attach_json(&mut self, t_ns: u64, name: &str, json: &[u8]) -> Result<()> {
+        let writer = self
+            .writer
+            .as_mut()
+            .ok_or(Error::Internal("recorder already finished"))?;
+        writer
+            .attach(&mcap::Attachment {
+                log_time: t_ns,
+                create_time: t_ns,
+                name: name.to_string(),
+                media_type: "application/json".to_string(),
+                data: std::borrow::Cow::Borrowed(json),
+            })
+            .map_err(mcap_err(&self.path))
+    }
+
     /// Writes the summary and index and closes the file.
     pub fn finish(mut self) -> Result<()> {
         self.close()
