@@ -812,9 +812,10 @@ tactile_status tactile_controller_feed(tactile_controller *controller,
  * is STALE and the first step says STOP. On any error (also
  * `TACTILE_ERR_PANIC`) `command` says STOP with hold FAULT, when
  * `command` is not NULL: send it. After a panic in any call on this
- * controller every step says STOP and returns `TACTILE_ERR_PANIC`. Never blocks
- * on the perception side; allocates nothing. Thread safety: the command
- * thread.
+ * controller every step says STOP and returns `TACTILE_ERR_PANIC`. Never
+ * blocks on the perception side nor on threads making or freeing other
+ * handles (the handle check takes no lock); allocates nothing. Thread
+ * safety: the command thread.
  *
  * # Safety
  * `state` readable, `command` writable.

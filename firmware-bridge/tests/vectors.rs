@@ -1,6 +1,7 @@
 //! The test vectors of README.md: encode gives exactly these bytes and
-//! decode gives back the values. The CRCs were also checked with an
-//! independent bitwise CRC-32C (Python, poly 0x82F63B78 reflected).
+//! decode gives back the values. tests/python/test_bridge_vectors.py
+//! rebuilds the same bytes with a second implementation (`struct` and the
+//! `crc32c` package) and checks that this file and the README agree.
 
 use tactile_firmware_bridge::wire::*;
 
