@@ -18,10 +18,14 @@ pub enum Stage {
     Shaping = 4,
     /// The robot taking a command (`Embodiment::command`).
     Embodiment = 5,
+    /// Not a panic: the real-time loop's perception thread fails to start
+    /// ([`fails_to_start`]).
+    ThreadStart = 6,
 }
 
 impl Stage {
-    /// Every stage, in the order of the control path.
+    /// Every stage that [`check`] makes panic, in the order of the control
+    /// path.
     pub const ALL: [Stage; 5] = [
         Stage::Sensor,
         Stage::Perception,
@@ -32,7 +36,10 @@ impl Stage {
 
     /// The stage of a number (its `repr`), if any.
     pub fn from_u32(n: u32) -> Option<Stage> {
-        Stage::ALL.into_iter().find(|s| *s as u32 == n)
+        Stage::ALL
+            .into_iter()
+            .chain([Stage::ThreadStart])
+            .find(|s| *s as u32 == n)
     }
 }
 
@@ -56,6 +63,16 @@ pub fn arm(stage: Option<Stage>) -> bool {
         let _ = stage;
         false
     }
+}
+
+/// Whether a thread about to be started should fail to start instead
+/// ([`Stage::ThreadStart`] armed). Always false without the feature.
+#[inline(always)]
+pub fn fails_to_start() -> bool {
+    #[cfg(feature = "fault-injection")]
+    return ARMED.load(std::sync::atomic::Ordering::Relaxed) == Stage::ThreadStart as u32;
+    #[cfg(not(feature = "fault-injection"))]
+    false
 }
 
 /// Panics if `stage` is armed. Empty without the `fault-injection` feature.

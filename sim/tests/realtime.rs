@@ -378,9 +378,16 @@ fn a_panic_in_any_stage_of_the_sdk_stops_the_robot_and_is_an_error() {
         let want = match stage {
             Stage::Sensor | Stage::Perception | Stage::Policy => "perception thread panicked",
             Stage::Shaping | Stage::Embodiment => "command tick panicked",
+            Stage::ThreadStart => unreachable!("not in Stage::ALL"),
         };
         panics_stop_then_error_armed(HEALTHY, Some(stage), want);
     }
+    // And a perception thread that cannot be started.
+    panics_stop_then_error_armed(
+        HEALTHY,
+        Some(Stage::ThreadStart),
+        "cannot start the perception thread",
+    );
 }
 
 /// The loop itself with a panic in the perception stage's place and in the

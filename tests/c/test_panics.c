@@ -230,7 +230,7 @@ static void test_sensor_and_sim_run(void) {
         CHECK_OK(tactile_testing_inject_panic(NONE));
     }
     stage_name = "none";
-    CHECK(tactile_testing_inject_panic(6) == TACTILE_ERR_INVALID_ARGUMENT);
+    CHECK(tactile_testing_inject_panic(7) == TACTILE_ERR_INVALID_ARGUMENT);
 }
 
 int main(int argc, char **argv) {

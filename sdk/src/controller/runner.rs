@@ -214,17 +214,21 @@ where
     let period = Duration::from_secs_f64(command.period_s());
     let ticks_before = command.ticks();
     std::thread::scope(|scope| {
-        let perception_thread = std::thread::Builder::new()
-            .name("tactile-perceive".into())
-            .spawn_scoped(scope, || {
-                let _ended = SetOnDrop(&perception_ended);
-                while !done.load(Ordering::Acquire) {
-                    if !perceive(&latest)? {
-                        break;
+        let perception_thread = if crate::fault_injection::fails_to_start() {
+            Err(std::io::Error::other("injected: the thread fails to start"))
+        } else {
+            std::thread::Builder::new()
+                .name("tactile-perceive".into())
+                .spawn_scoped(scope, || {
+                    let _ended = SetOnDrop(&perception_ended);
+                    while !done.load(Ordering::Acquire) {
+                        if !perceive(&latest)? {
+                            break;
+                        }
                     }
-                }
-                Ok(())
-            });
+                    Ok(())
+                })
+        };
         let mut runner = FixedRateRunner::new(period);
         let mut held = 0u64;
         let commanded = catch_unwind(AssertUnwindSafe(|| -> crate::error::Result<()> {
