@@ -502,18 +502,16 @@ fn healthy<'a, T>(
     half: &'a Mutex<T>,
     c: &tactile_controller,
 ) -> FfiResult<sdk::sync::MutexGuard<'a, T>> {
-    if c.perception.is_poisoned() || c.command.is_poisoned() {
-        return Err(Failure::new(
-            crate::status::TACTILE_ERR_PANIC,
-            "an earlier call on this controller panicked: it stays stopped; free it",
-        ));
-    }
-    half.lock().map_err(|_| {
+    let panicked = || {
         Failure::new(
             crate::status::TACTILE_ERR_PANIC,
             "an earlier call on this controller panicked: it stays stopped; free it",
         )
-    })
+    };
+    if c.perception.is_poisoned() || c.command.is_poisoned() {
+        return Err(panicked());
+    }
+    half.lock().map_err(|_| panicked())
 }
 
 // The header's promises: a controller's feed and step run on two threads

@@ -15,7 +15,7 @@ use crate::status::{Failure, FfiResult};
 
 /// Kinds of handle, so a pipeline pointer is never taken for a policy.
 /// The value (1-7) is kept in the low bits of the handle's address.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Kind {
     Pipeline = 1,
     Policy = 2,
@@ -91,8 +91,8 @@ fn remove(key: usize) -> bool {
     false
 }
 
-/// Gives `value` out as a handle; `None` (and `value` dropped) when
-/// [`CAPACITY`] handles are live already.
+/// Gives `value` out as a handle; `TACTILE_ERR_INTERNAL` (and `value`
+/// dropped) when [`CAPACITY`] handles are live already.
 pub(crate) fn register<T>(kind: Kind, value: T) -> FfiResult<*mut T> {
     const {
         assert!(

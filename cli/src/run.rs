@@ -13,7 +13,7 @@ use tactile::record::{Recorder, RecorderOptions};
 use tactile_sim::profile::Profile;
 use tactile_sim::{
     Fault, FaultLog, GoalSeeking, Operator, RunFailure, RunReport, WorldConfig, fault_log_json,
-    run_closed_loop, run_closed_loop_on, run_closed_loop_recorded,
+    run_closed_loop_on, run_closed_loop_recorded,
 };
 
 use crate::models::closed_loop_policy;
@@ -243,21 +243,21 @@ pub fn run(args: &Args) -> Result<()> {
             .context("cannot install the Ctrl-C handler")?;
     }
     let (report, link) = match robot {
-        Robot::Sim(_) => match &args.record {
-            None => (
-                run_closed_loop(config, policy, args.seconds).context("closed-loop run")?,
-                None,
-            ),
-            Some(path) => {
-                let mut recorder = Recorder::create(path, RecorderOptions::default())
-                    .with_context(|| format!("--record {}", path.display()))?;
-                let report =
-                    run_closed_loop_recorded(config, policy, args.seconds, Some(&mut recorder))
-                        .context("closed-loop run")?;
+        Robot::Sim(_) => {
+            let mut recorder = match &args.record {
+                Some(path) => Some(
+                    Recorder::create(path, RecorderOptions::default())
+                        .with_context(|| format!("--record {}", path.display()))?,
+                ),
+                None => None,
+            };
+            let report = run_closed_loop_recorded(config, policy, args.seconds, recorder.as_mut())
+                .context("closed-loop run")?;
+            if let Some(recorder) = recorder {
                 recorder.finish()?;
-                (report, None)
             }
-        },
+            (report, None)
+        }
         Robot::Gcode(gcode, _) => {
             let port = gcode.port.clone();
             let mut gantry =

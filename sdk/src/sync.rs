@@ -8,7 +8,7 @@
 //! (valgrind's `ANNOTATE_HAPPENS_BEFORE`/`_AFTER`, which both tools take).
 //! Outside valgrind an annotation is six register instructions that change
 //! nothing, so the build checked under valgrind (`make test` runs the
-//! two-thread C test under both tools) is the build shipped.
+//! two-thread C test under Helgrind) is the build shipped.
 
 use std::ops::{Deref, DerefMut};
 use std::sync::{LockResult, PoisonError};

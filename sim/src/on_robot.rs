@@ -6,7 +6,9 @@ use std::sync::atomic::AtomicBool;
 
 use nalgebra::Vector3;
 
-use super::world::{Fault, FaultKind, FaultLog, RunLog, RunReport, World, WorldConfig};
+use super::world::{
+    Fault, FaultKind, FaultLog, RunLog, RunReport, World, WorldConfig, fault_log_of,
+};
 use tactile::controller::runner::{LoopClock, run_loop};
 use tactile::controller::{LatestValue, StepReport, TactileCompliance, TactileVelocity};
 use tactile::embodiment::Embodiment;
@@ -69,10 +71,7 @@ pub fn run_closed_loop_on<P: Policy>(
     );
     let mut report = run.map_err(|error| RunFailure {
         error,
-        fault_log: controller
-            .command
-            .fault_log()
-            .map(|(hold, log)| (hold, log.iter().copied().collect())),
+        fault_log: fault_log_of(&controller.command),
     })?;
     // Where the robot came to rest, after the stop (not where it was at
     // the last command tick).

@@ -184,6 +184,13 @@ pub type FaultLog = (
     Vec<tactile::controller::FlightRecord>,
 );
 
+/// A copy of the flight log `command` froze at its last fault, if any.
+pub(crate) fn fault_log_of(command: &tactile::controller::CommandStage) -> Option<FaultLog> {
+    command
+        .fault_log()
+        .map(|(hold, log)| (hold, log.iter().copied().collect()))
+}
+
 /// The name of the flight log attached to a recording (an MCAP attachment).
 pub const FLIGHT_LOG_ATTACHMENT: &str = "flight-log.json";
 
@@ -628,10 +635,7 @@ impl RunLog {
                 })
                 .collect(),
             samples: self.samples,
-            fault_log: controller
-                .command
-                .fault_log()
-                .map(|(hold, log)| (hold, log.iter().copied().collect())),
+            fault_log: fault_log_of(&controller.command),
         }
     }
 }
