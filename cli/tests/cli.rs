@@ -97,8 +97,10 @@ fn shear_reproduces_every_reference_pair() {
         assert_eq!(got["hhd"].as_array().unwrap().len(), 8);
         let sf = max_abs_diff(&flat(&got["shear_field"]), &flat(&case["shear_field"]));
         let hhd = max_abs_diff(&flat(&got["hhd"]), &flat(&case["hhd"]));
-        assert!(sf < 1e-3, "{name}: shear field off by {sf:e} px");
-        assert!(hhd < 1e-3, "{name}: HHD off by {hhd:e}");
+        // Measured 3.34e-6 px and 2.92e-6 at most (the SDK's
+        // pipeline_reference test gives the same figures); 1.5x, rounded up.
+        assert!(sf < 6e-6, "{name}: shear field off by {sf:e} px");
+        assert!(hhd < 6e-6, "{name}: HHD off by {hhd:e}");
     }
 }
 
@@ -133,18 +135,13 @@ fn shear_fast_mode_is_close_to_compat() {
     let (compat, fast) = (run("compat"), run("fast"));
     assert_eq!(fast["mode"], "fast");
     let (c, f) = (flat(&compat["shear_field"]), flat(&fast["shear_field"]));
-    let err: f64 = c
-        .iter()
-        .zip(&f)
-        .map(|(a, b)| (a - b).powi(2))
-        .sum::<f64>()
-        .sqrt();
-    let norm: f64 = c.iter().map(|a| a * a).sum::<f64>().sqrt();
-    assert!(
-        err / norm < 0.15,
-        "fast vs compat relative error {}",
-        err / norm
-    );
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    let err: f64 = c.iter().zip(&f).map(|(a, b)| (a - b).powi(2)).sum();
+    let (rel, gain) = ((err / dot(&c, &c)).sqrt(), dot(&f, &c) / dot(&c, &c));
+    // Measured on pair01: 2.77 % relative RMS, gain 1.0021 (as in the
+    // SDK's fast_mode_tracks_compat test); 1.5x each.
+    assert!(rel < 0.042, "fast vs compat relative RMS {rel}");
+    assert!((gain - 1.0).abs() < 0.0032, "fast over compat gain {gain}");
 }
 
 #[test]

@@ -1,12 +1,13 @@
-//! `tactile demo`: the shipped policy reaches at least 10 of the 12
-//! (robot, goal) pairs within the paper's 15 % tolerance, and the demo
+//! `tactile demo`: the shipped policy reaches all 12 (robot, goal) pairs
+//! within the paper's 15 % tolerance, its paths no further from straight
+//! than measured (with a margin), and the demo
 //! writes its tables (read back: each chart has its own table's numbers)
 //! and pictures.
 
 use std::process::Command;
 
 #[test]
-fn the_shipped_policy_reaches_ten_of_twelve_goals() {
+fn the_shipped_policy_reaches_all_twelve_goals() {
     let dir = std::env::temp_dir().join(format!("tactile-demo-{}", std::process::id()));
     let out = Command::new(env!("CARGO_BIN_EXE_tactile"))
         .args(["demo", "--no-baselines", "--out", dir.to_str().unwrap()])
@@ -28,9 +29,19 @@ fn the_shipped_policy_reaches_ten_of_twelve_goals() {
     assert_eq!(trials.len(), 12);
     let successes = trials.iter().filter(|t| t["success"] == true).count();
     eprintln!("{text}");
-    assert!(successes >= 10, "{successes}/12 goals reached");
+    // The demo runs in simulated time from fixed seeds: 12/12 every run.
+    assert_eq!(successes, 12, "{successes}/12 goals reached");
     let row = &report["tables"][0];
     assert_eq!(row["successes"].as_u64(), Some(successes as u64));
+    for cell in row["cells"].as_array().unwrap() {
+        let embodiment = cell["embodiment"].as_str().unwrap();
+        let (_, measured) = FRECHET_MM.iter().find(|c| c.0 == embodiment).unwrap();
+        let mean = cell["frechet_mm_mean"].as_f64().unwrap();
+        assert!(
+            mean < 1.5 * measured && mean > 0.0,
+            "{embodiment}: Fréchet distance {mean:.1} mm, measured {measured} mm"
+        );
+    }
     for robot in ["panda", "gantry3d", "lbr_med", "duaro1"] {
         let svg = std::fs::read_to_string(dir.join(format!("trajectories_{robot}.svg"))).unwrap();
         assert!(svg.contains("<svg") && svg.contains("<polyline"), "{robot}");
@@ -39,6 +50,14 @@ fn the_shipped_policy_reaches_ten_of_twelve_goals() {
     check_tables_svg(&svg, &report["tables"]);
     std::fs::remove_dir_all(dir).ok();
 }
+
+/// Table I's means (mm) as measured (2026-12-17); the bound is 1.5x.
+const FRECHET_MM: [(&str, f64); 4] = [
+    ("lbr_med", 14.1),
+    ("panda", 29.6),
+    ("gantry3d", 13.3),
+    ("duaro1", 45.9),
+];
 
 /// The robots as the tables name them, by embodiment.
 const COLUMNS: [(&str, &str); 4] = [

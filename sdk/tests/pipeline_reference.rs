@@ -26,6 +26,14 @@ fn run(config: PipelineConfig, name: &str) -> (Vec<f64>, Vec<f64>) {
     (sf, hhd)
 }
 
+/// Compat mode against the lab's tensors (OpenCV 4.6 from Python, pynhhd),
+/// measured here: at most 3.34e-6 px (shear field) and 2.92e-6 (HHD) off,
+/// relative RMS at most 3.7e-7 and 4.5e-7. The bounds are 1.5x those,
+/// rounded up to one figure (as in the C, C++ and Python tests): float
+/// rounding between two builds of OpenCV, no more.
+const MAX_ABS: f64 = 6e-6;
+const REL_RMS: f64 = 7e-7;
+
 #[test]
 fn compat_mode_reproduces_the_reference_tensors() {
     let expected = load_json("pipeline/expected.json");
@@ -40,8 +48,19 @@ fn compat_mode_reproduces_the_reference_tensors() {
         assert_eq!(hhd.len(), 8 * 13 * 18);
         let sf_err = max_abs_diff(&sf, &want_sf);
         let hhd_err = max_abs_diff(&hhd, &want_hhd);
-        assert!(sf_err < 1e-3, "{name}: shear field off by {sf_err:e} px");
-        assert!(hhd_err < 1e-3, "{name}: HHD off by {hhd_err:e}");
+        let (sf_rel, _) = relative_rms_and_gain(&sf, &want_sf);
+        let (hhd_rel, _) = relative_rms_and_gain(&hhd, &want_hhd);
+        eprintln!(
+            "{name}: shear field off by {sf_err:.2e} px at most, {sf_rel:.2e} relative RMS; \
+             HHD by {hhd_err:.2e}, {hhd_rel:.2e}"
+        );
+        assert!(sf_err < MAX_ABS, "{name}: shear field off by {sf_err:e} px");
+        assert!(hhd_err < MAX_ABS, "{name}: HHD off by {hhd_err:e}");
+        assert!(
+            sf_rel < REL_RMS,
+            "{name}: shear field relative RMS {sf_rel:e}"
+        );
+        assert!(hhd_rel < REL_RMS, "{name}: HHD relative RMS {hhd_rel:e}");
         // The pairs carry a real deformation, so the match is not vacuous.
         let peak = want_sf.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         assert!(peak > 0.5, "{name}: reference field peak {peak}");
@@ -88,19 +107,39 @@ fn fast_mode_tracks_compat_on_the_reference_pairs() {
             },
             name,
         );
-        let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
-        let diff: Vec<f64> = compat.iter().zip(&fast).map(|(a, b)| a - b).collect();
-        let rel = rms(&diff) / rms(&compat);
+        let (rel, gain) = relative_rms_and_gain(&fast, &compat);
         eprintln!(
-            "{name}: fast vs compat shear field, relative RMS {:.2} %",
+            "{name}: fast vs compat shear field: relative RMS {:.2} %, gain {gain:.4}",
             rel * 100.0
         );
+        // Measured 2.28, 2.77 and 2.31 % (pairs 00-02); 1.5x the largest.
         assert!(
-            rel < 0.1,
+            rel < 0.042,
             "{name}: fast differs from compat by {:.1} % RMS",
             rel * 100.0
         );
+        // The fitted gain sees a fast mode that scales the flow.
+        assert!(
+            (gain - 1.0).abs() < GAIN_TOLERANCE,
+            "{name}: gain {gain:.4}"
+        );
     }
+}
+
+/// Fast over compat, fitted: measured 1.0004, 1.0021 and 1.0006 (pairs
+/// 00-02); 1.5x the largest offset from 1. A fast mode whose flow is 1 %
+/// too large stays inside the RMS bound but not this one.
+const GAIN_TOLERANCE: f64 = 0.0032;
+
+/// `got` against `want`: the relative RMS error, and the least-squares
+/// gain g minimising |got - g want|.
+fn relative_rms_and_gain(got: &[f64], want: &[f64]) -> (f64, f64) {
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    let err: f64 = got.iter().zip(want).map(|(g, w)| (g - w).powi(2)).sum();
+    (
+        (err / dot(want, want)).sqrt(),
+        dot(got, want) / dot(want, want),
+    )
 }
 
 #[test]

@@ -179,9 +179,13 @@ fn the_steady_push_speed_is_the_viscous_law_f_over_b() {
     let mean = steady.iter().sum::<f64>() / steady.len() as f64;
     let want = 3.0 / DEMONSTRATION_DAMPING - 0.003;
     eprintln!("steady speed {mean:.4} m/s, law {want:.4} m/s");
+    // Measured 0.0899 m/s, 0.927 of the law. The simulation is
+    // deterministic (fixed seeds, simulated time), so the figure is pinned
+    // to 1 %; the old bug gave 1.3.
+    let ratio = mean / want;
     assert!(
-        (mean - want).abs() < 0.1 * want,
-        "steady speed {mean} vs {want}"
+        (ratio - 0.927).abs() < 0.01,
+        "steady speed {mean} m/s is {ratio:.3} of the law's {want} m/s"
     );
     let spread = steady.iter().fold(0.0f64, |m, v| m.max((v - mean).abs()));
     assert!(spread < 0.01, "the speed should be steady, spread {spread}");

@@ -116,13 +116,15 @@ fn recovered_error(mode: Mode, seed: u64) -> Vec<(&'static str, f64)> {
 }
 
 #[test]
-fn compat_mode_recovers_the_synthetic_displacement_within_10_percent() {
+fn compat_mode_recovers_the_synthetic_displacement_within_8_percent() {
+    // Measured 3.19-5.19 % over the five loads and two sides (seed 11);
+    // 1.5x the largest, rounded up.
     let errors = recovered_error(Mode::Compat, 11);
     for (name, e) in &errors {
         eprintln!("compat {name}: relative RMS {:.2} %", e * 100.0);
         assert!(
-            *e < 0.10,
-            "compat {name}: relative RMS error {:.1} % >= 10 %",
+            *e < 0.08,
+            "compat {name}: relative RMS error {:.1} % >= 8 %",
             e * 100.0
         );
     }
@@ -130,14 +132,14 @@ fn compat_mode_recovers_the_synthetic_displacement_within_10_percent() {
 
 #[test]
 fn fast_mode_recovers_the_synthetic_displacement() {
-    // The fast mode's figure is reported (run with --nocapture); it is held
-    // to 15 %, looser than compat's 10 %, since it sees half the pixels.
+    // Measured 4.24-6.50 % (seed 23): looser than compat, since it sees
+    // half the pixels. 1.5x the largest, rounded up.
     let errors = recovered_error(Mode::Fast, 23);
     for (name, e) in &errors {
         eprintln!("fast {name}: relative RMS {:.2} %", e * 100.0);
         assert!(
-            *e < 0.15,
-            "fast {name}: relative RMS error {:.1} % >= 15 %",
+            *e < 0.10,
+            "fast {name}: relative RMS error {:.1} % >= 10 %",
             e * 100.0
         );
     }

@@ -1,5 +1,6 @@
-/* libtactile's C API from C99: the same tensors as the Rust API on the
- * reference pairs, the policy and the controller in step form, and
+/* libtactile's C API from C99: the lab's reference tensors on the reference
+ * pairs (and bit for bit the Rust API's), the policy's answer as ONNX's
+ * reference evaluator gives it, the controller in step form, and
  * misuse (NULL pointers, short buffers, freed handles, two threads).
  * Built -std=c99 -Wall -Wextra -Werror -pedantic, run under ASan+UBSan.
  * Usage: test_capi FIXTURE_DIR MODELS_DIR (the shipped models, models/) */
@@ -75,15 +76,53 @@ static float *floats(const char *name, size_t expect) {
     return data;
 }
 
+/* A NaN anywhere is the worst difference, not one a comparison skips. */
 static double max_abs_diff(const float *a, const float *b, size_t n) {
     double worst = 0.0;
     size_t i;
     for (i = 0; i < n; i++) {
         double d = fabs((double)a[i] - (double)b[i]);
+        if (!isfinite(d)) return INFINITY;
         if (d > worst) worst = d;
     }
     return worst;
 }
+
+/* ||got - want|| / ||want||: sees a wrong scale on small values that the
+ * largest difference stays under. */
+static double rel_rms(const float *got, const float *want, size_t n) {
+    double diff = 0.0, norm = 0.0;
+    size_t i;
+    for (i = 0; i < n; i++) {
+        double d = (double)got[i] - (double)want[i];
+        diff += d * d;
+        norm += (double)want[i] * (double)want[i];
+    }
+    return sqrt(diff / norm);
+}
+
+/* got against an independent golden, both figures under their bounds;
+ * on failure it says what they were. */
+static int near(const char *what, const float *got, const float *want, size_t n, double max_abs, double max_rel) {
+    double worst = max_abs_diff(got, want, n), rel = rel_rms(got, want, n);
+    if (worst < max_abs && rel < max_rel) return 1;
+    fprintf(stderr, "%s: max abs diff %.3g (bound %.0e), relative RMS error %.3g (bound %.0e)\n", what, worst,
+            max_abs, rel, max_rel);
+    return 0;
+}
+
+/* Bounds against the lab's reference tensors (expected.json: OpenCV 4.6 +
+ * pynhhd), 1.5x the largest over the three pairs measured through this API
+ * (debug build), rounded up to one significant figure. The same in
+ * tests/cpp/test_cpp.cpp and bindings/python/tests/test_tactile.py. */
+#define HHD_MAX_ABS 5e-6 /* measured 2.92e-6 (pair02 hhd); 1.5x margin */
+#define HHD_REL_RMS 7e-7 /* measured 4.48e-7 (pair00 hhd); 1.5x margin */
+#define SF_MAX_ABS 6e-6  /* measured 3.34e-6 (pair01 and pair02 sf); 1.5x margin */
+#define SF_REL_RMS 6e-7  /* measured 3.72e-7 (pair01 sf); 1.5x margin */
+/* The linear policy on pair00's reference HHD tensor against ONNX's
+ * reference evaluator (onnx 1.18, numpy float32): float32 rounding. */
+#define VELOCITY_MAX_ABS 2e-7 /* measured 8.57e-8; 1.5x margin */
+#define VELOCITY_REL 2e-6     /* measured 9.84e-7; 1.5x margin */
 
 static void test_version(void) {
     CHECK(strcmp(tactile_version(), "0.1.0") == 0);
@@ -94,8 +133,9 @@ static void test_version(void) {
     CHECK(strcmp(tactile_status_name(999), "TACTILE_UNKNOWN_STATUS") == 0);
 }
 
-/* Every reference pair through the pipeline: bitwise the Rust answer,
- * within 1e-3 of the lab's reference. */
+/* Every reference pair through the pipeline: the lab's reference tensors
+ * within the bounds above (correctness); and bitwise the Rust API's answer
+ * (ABI equivalence with the Rust API, a separate check). */
 static void test_pipeline_reference(void) {
     static const char *pairs[] = {"pair00", "pair01", "pair02"};
     tactile_pipeline_options opts;
@@ -124,10 +164,13 @@ static void test_pipeline_reference(void) {
         want_hhd = floats(name, 8 * GRID);
         snprintf(name, sizeof name, "%s_expected_sf.f32", pairs[k]);
         want_sf = floats(name, 4 * GRID);
+        snprintf(name, sizeof name, "%s hhd", pairs[k]);
+        CHECK(near(name, hhd, want_hhd, 8 * GRID, HHD_MAX_ABS, HHD_REL_RMS));
+        snprintf(name, sizeof name, "%s shear field", pairs[k]);
+        CHECK(near(name, sf, want_sf, 4 * GRID, SF_MAX_ABS, SF_REL_RMS));
+        /* ABI equivalence with the Rust API. */
         CHECK(memcmp(hhd, rust_hhd, sizeof hhd) == 0);
         CHECK(memcmp(sf, rust_sf, sizeof sf) == 0);
-        CHECK(max_abs_diff(hhd, want_hhd, 8 * GRID) < 1e-3);
-        CHECK(max_abs_diff(sf, want_sf, 4 * GRID) < 1e-3);
         free(lb), free(lc), free(rb), free(rc), free(rust_hhd), free(rust_sf), free(want_hhd), free(want_sf);
     }
     tactile_pipeline_free(p);
@@ -176,8 +219,9 @@ static void test_misuse(void) {
     free(img);
 }
 
-/* Two threads, each with its own pipeline, as the header allows; each
- * thread's last error is its own. */
+/* Two threads, each with its own pipeline, as the header allows, each
+ * giving the Rust API's bytes (ABI equivalence, and no thread disturbing
+ * the other); each thread's last error is its own. */
 struct worker {
     const char *pair;
     int ok;
@@ -238,10 +282,12 @@ static void test_policy(void) {
     CHECK_OK(tactile_policy_metadata(policy, "tactile.preprocessing", &value));
     CHECK(value && strcmp(value, "compat") == 0);
     CHECK(tactile_policy_metadata(policy, "tactile.colour", &value) == TACTILE_ERR_INVALID_ARGUMENT);
-    tensor = floats("pair00_rust_hhd.f32", 8 * GRID);
-    want = floats("rust_velocity.f32", 3);
+    /* The lab's tensor in, [8][13][18] float32 (the model's batch of one is
+     * the library's to add); the golden is ONNX's reference evaluator's. */
+    tensor = floats("pair00_expected_hhd.f32", 8 * GRID);
+    want = floats("reference_velocity.f32", 3);
     CHECK_OK(tactile_policy_infer(policy, tensor, 8 * GRID, velocity));
-    CHECK(max_abs_diff(velocity, want, 3) < 1e-6);
+    CHECK(near("policy velocity", velocity, want, 3, VELOCITY_MAX_ABS, VELOCITY_REL));
     CHECK(tactile_policy_infer(policy, tensor, 8 * GRID - 1, velocity) == TACTILE_ERR_SHAPE);
     CHECK(tactile_policy_infer(policy, tensor, 8 * GRID, NULL) == TACTILE_ERR_NULL_POINTER);
     tactile_policy_free(policy);
@@ -380,13 +426,17 @@ static void *feeder_main(void *arg) {
  * 1 s), the ramp and the stop, newest last; a short buffer gets the newest. */
 static void test_flight_log_of_the_stale_stop(tactile_controller *c, uint64_t last_moving_ns) {
     tactile_flight_record records[64], small[2];
-    size_t held = 0, n = 0, i, stop = 0;
+    size_t held = 0, n = 0, i, stop = 0, moving = 0, ramping = 0;
     int ramp = 1;
     CHECK_OK(tactile_controller_flight_log(c, TACTILE_FLIGHT_LOG_LAST_FAULT, NULL, sizeof records[0], 0, &held));
     CHECK(held >= 5 && held <= 64);
     CHECK_OK(tactile_controller_flight_log(c, TACTILE_FLIGHT_LOG_LAST_FAULT, records, sizeof records[0], 64, &n));
     CHECK(n == held);
-    if (n < 2) return;
+    if (n < 2) { /* the record checks below need a stop and one before it */
+        fprintf(stderr, "%s:%d: flight log of %zu records: its checks cannot run\n", __FILE__, __LINE__, n);
+        failures++;
+        return;
+    }
     stop = n - 1;
     CHECK(records[stop].sent == TACTILE_COMMAND_STOP && records[stop].hold == TACTILE_HOLD_STALE);
     CHECK(records[0].capture_ns == 1000000000ull && records[0].answer_seq == 1 && records[0].policy_valid);
@@ -394,15 +444,20 @@ static void test_flight_log_of_the_stale_stop(tactile_controller *c, uint64_t la
         double speed = sqrt(records[i].velocity[0] * records[i].velocity[0] +
                             records[i].velocity[1] * records[i].velocity[1] +
                             records[i].velocity[2] * records[i].velocity[2]);
-        if (records[i].now_ns <= last_moving_ns) CHECK(records[i].hold == TACTILE_HOLD_NONE);
+        if (records[i].now_ns <= last_moving_ns) {
+            CHECK(records[i].hold == TACTILE_HOLD_NONE);
+            moving++;
+        }
         if (i > 0 && records[i].hold == TACTILE_HOLD_STALE && records[i - 1].hold == TACTILE_HOLD_STALE) {
             double before = sqrt(records[i - 1].velocity[0] * records[i - 1].velocity[0] +
                                  records[i - 1].velocity[1] * records[i - 1].velocity[1] +
                                  records[i - 1].velocity[2] * records[i - 1].velocity[2]);
             if (!(speed < before)) ramp = 0;
+            ramping++;
         }
         CHECK(records[i].interval_s > 0.0 && records[i].step_us >= 0.0);
     }
+    CHECK(moving > 0 && ramping > 0); /* the two checks above ran on some records */
     CHECK(ramp);
     CHECK(records[stop].velocity[0] == 0.0 && records[stop].velocity[1] == 0.0 && records[stop].velocity[2] == 0.0);
     CHECK_OK(tactile_controller_flight_log(c, TACTILE_FLIGHT_LOG_LAST_FAULT, small, sizeof small[0], 2, &n));

@@ -1,8 +1,11 @@
-// The C++ wrapper: same tensors as Rust, exceptions with status and
-// message, RAII, the controller in step form, two threads.
+// The C++ wrapper: the lab's reference tensors (and bit for bit the Rust
+// API's), the policy's answer as ONNX's reference evaluator gives it,
+// exceptions with status and message, RAII, the controller in step form,
+// two threads.
 // Usage: test_cpp FIXTURE_DIR
 #include <tactile.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -25,20 +28,57 @@ std::string fixtures;
         }                                                                                      \
     } while (0)
 
-template <class T> std::vector<T> read(const std::string &name) {
+constexpr size_t IMAGE = 320 * 427 * 3, HHD = 8 * 13 * 18, SF = 4 * 13 * 18;
+
+// A fixture of `count` values: a missing or short one fails the run (a
+// short golden would make a comparison check less than it says).
+template <class T> std::vector<T> read(const std::string &name, size_t count) {
     std::ifstream in(fixtures + "/" + name, std::ios::binary);
     if (!in) {
         std::fprintf(stderr, "cannot open %s\n", name.c_str());
         std::exit(2);
     }
     std::vector<char> bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-    std::vector<T> out(bytes.size() / sizeof(T));
-    std::memcpy(out.data(), bytes.data(), out.size() * sizeof(T));
+    if (bytes.size() != count * sizeof(T)) {
+        std::fprintf(stderr, "%s: %zu bytes, expected %zu values\n", name.c_str(), bytes.size(), count);
+        std::exit(2);
+    }
+    std::vector<T> out(count);
+    std::memcpy(out.data(), bytes.data(), bytes.size());
     return out;
 }
 
 std::vector<uint8_t> image(const std::string &pair, const char *side, const char *which) {
-    return read<uint8_t>(pair + "_" + side + "_" + which + ".rgb");
+    return read<uint8_t>(pair + "_" + side + "_" + which + ".rgb", IMAGE);
+}
+
+// Bounds against the lab's reference tensors, as in tests/c/test_capi.c
+// (where the measured figures they come from are): 1.5x the largest
+// measured over the three pairs, rounded up to one significant figure.
+constexpr double HHD_MAX_ABS = 5e-6;       // measured 2.92e-6 (pair02 hhd)
+constexpr double HHD_REL_RMS = 7e-7;       // measured 4.48e-7 (pair00 hhd)
+constexpr double SF_MAX_ABS = 6e-6;        // measured 3.34e-6 (pair01 and pair02 sf)
+constexpr double SF_REL_RMS = 6e-7;        // measured 3.72e-7 (pair01 sf)
+constexpr double VELOCITY_MAX_ABS = 2e-7;  // measured 8.57e-8 (against ONNX's reference evaluator)
+constexpr double VELOCITY_REL = 2e-6;      // measured 9.84e-7
+
+// got against an independent golden: the largest difference (a NaN is
+// the worst) and ||got - want|| / ||want|| (which sees a wrong scale),
+// each under its bound; on failure it says what they were.
+template <class Got> bool near(const std::string &what, const Got &got, const std::vector<float> &want,
+                               double max_abs, double max_rel) {
+    double worst = got.size() == want.size() ? 0.0 : INFINITY, diff = 0.0, norm = 0.0;
+    for (size_t i = 0; i < want.size() && i < got.size(); ++i) {
+        const double d = static_cast<double>(got[i]) - static_cast<double>(want[i]);
+        worst = std::isfinite(d) ? std::max(worst, std::fabs(d)) : INFINITY;
+        diff += d * d;
+        norm += static_cast<double>(want[i]) * static_cast<double>(want[i]);
+    }
+    const double rel = std::sqrt(diff / norm);
+    if (worst < max_abs && rel < max_rel) return true;
+    std::fprintf(stderr, "%s: max abs diff %.3g (bound %.0e), relative RMS error %.3g (bound %.0e)\n", what.c_str(),
+                 worst, max_abs, rel, max_rel);
+    return false;
 }
 
 template <class F> tactile_status status_of(F &&f) {
@@ -60,8 +100,13 @@ void test_pipeline() {
         pipeline.set_base(tactile::Side::Left, lb);
         pipeline.set_base(tactile::Side::Right, rb);
         auto hhd = pipeline.process(lc, rc);
-        CHECK(hhd == read<float>(std::string(pair) + "_rust_hhd.f32"));
-        CHECK(pipeline.shear_field() == read<float>(std::string(pair) + "_rust_sf.f32"));
+        auto sf = pipeline.shear_field();
+        const std::string name(pair);
+        CHECK(near(name + " hhd", hhd, read<float>(name + "_expected_hhd.f32", HHD), HHD_MAX_ABS, HHD_REL_RMS));
+        CHECK(near(name + " shear field", sf, read<float>(name + "_expected_sf.f32", SF), SF_MAX_ABS, SF_REL_RMS));
+        // ABI equivalence with the Rust API (a separate check).
+        CHECK(hhd == read<float>(name + "_rust_hhd.f32", HHD));
+        CHECK(sf == read<float>(name + "_rust_sf.f32", SF));
     }
 }
 
@@ -87,9 +132,10 @@ void test_errors() {
 void test_policy_and_controller() {
     auto policy = tactile::Policy::load(fixtures + "/linear_hhd.onnx");
     CHECK(policy.metadata("tactile.representation") == "hhd");
-    auto velocity = policy.infer(read<float>("pair00_rust_hhd.f32"));
-    auto want = read<float>("rust_velocity.f32");
-    for (int i = 0; i < 3; ++i) CHECK(std::fabs(velocity[i] - want[i]) < 1e-6f);
+    // The lab's pair00 tensor in ([8][13][18] float32); the golden is ONNX's
+    // reference evaluator's answer on it (tests/c/make_fixtures.py).
+    auto velocity = policy.infer(read<float>("pair00_expected_hhd.f32", HHD));
+    CHECK(near("policy velocity", velocity, read<float>("reference_velocity.f32", 3), VELOCITY_MAX_ABS, VELOCITY_REL));
 
     auto options = tactile::controller_defaults();
     const auto robot = tactile::robot_profile("gantry3d");
@@ -175,7 +221,10 @@ void test_installed_model() {
 }
 
 int main(int argc, char **argv) {
-    if (argc != 2) return 2;
+    if (argc != 2) {
+        std::fprintf(stderr, "usage: %s FIXTURE_DIR\n", argv[0]);
+        return 2;
+    }
     fixtures = argv[1];
     CHECK(tactile::version() == "0.1.0");
     test_pipeline();

@@ -204,8 +204,8 @@ def test_compressed_image_recordings_replay_like_raw_ones(tmp_path, codec):
         assert b["velocity_rmse"] == a["velocity_rmse"]
         assert b["per_axis_rmse"] == a["per_axis_rmse"]
     else:
-        # JPEG at quality 95 moves the flow a little: 0.005 % of the RMSE
-        # when this was written.
+        # JPEG at quality 95 moves the flow a little: measured -4.7e-5 of the
+        # RMSE and -3.9e-5 of the cosine; the bounds are 1.5x those.
         assert b["velocity_rmse"] != a["velocity_rmse"]
-        assert b["velocity_rmse"] == pytest.approx(a["velocity_rmse"], rel=0.005)
-        assert b["cosine_similarity"] == pytest.approx(a["cosine_similarity"], abs=0.002)
+        assert b["velocity_rmse"] == pytest.approx(a["velocity_rmse"], rel=7e-5)
+        assert b["cosine_similarity"] == pytest.approx(a["cosine_similarity"], abs=6e-5)

@@ -133,6 +133,31 @@ fn pipeline_for(repr: Repr) -> PipelineConfig {
     }
 }
 
+/// Each variant's validation loss after `quick` (`quicker` for ResNets)
+/// training, measured 2026-12-17; the bound is 1.5x. The CNN and SFE
+/// variants learn within it: untrained (a learning rate of 0) they score
+/// 3.16-3.18, and must end below `UNTRAINED_FLOOR`. The ResNets do not:
+/// they score 2.85 with a learning rate of 0 too (a zero answer scores
+/// about 3, three axes of unit variance), so for them this checks only
+/// that training runs, exports and does not diverge.
+const VAL_LOSS: [(&str, f64); 12] = [
+    ("tac-resnet-e2e", 2.853),
+    ("tac-resnet-pt", 2.855),
+    ("tac-cnn-e2e", 2.430),
+    ("tac-cnn-pt", 2.603),
+    ("sf-resnet-e2e", 2.854),
+    ("sf-resnet-pt", 2.846),
+    ("sf-sfe-e2e", 0.209),
+    ("sf-sfe-pt", 0.811),
+    ("hhd-resnet-e2e", 2.855),
+    ("hhd-resnet-pt", 2.842),
+    ("hhd-sfe-e2e", 0.213),
+    ("hhd-sfe-pt", 0.701),
+];
+
+/// Below every untrained CNN or SFE net's loss (3.16-3.18, measured).
+const UNTRAINED_FLOOR: f64 = 2.9;
+
 #[test]
 fn every_variant_trains_exports_and_runs_as_in_candle() {
     let (d, pre, _) = data();
@@ -145,7 +170,22 @@ fn every_variant_trains_exports_and_runs_as_in_candle() {
         };
         let (net, report) =
             train(d, Some(pre), v, &cfg, &indicatif::ProgressBar::hidden()).unwrap();
-        assert!(report.val.loss.is_finite(), "{v}");
+        let (_, measured) = VAL_LOSS
+            .iter()
+            .find(|(name, _)| *name == v.to_string())
+            .unwrap_or_else(|| panic!("{v}: no measured loss"));
+        eprintln!(
+            "{v}: validation loss {:.4} (measured {measured}), cosine {:.3}",
+            report.val.loss, report.val.cosine
+        );
+        assert!(
+            report.val.loss < 1.5 * measured,
+            "{v}: loss {}",
+            report.val.loss
+        );
+        if v.encoder != EncoderKind::Resnet {
+            assert!(report.val.loss < UNTRAINED_FLOOR, "{v}: did not learn");
+        }
         assert_eq!(report.pretrain_val_loss.is_some(), v.pretrained, "{v}");
         nets.push((v.to_string(), net));
     }

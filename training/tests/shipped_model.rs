@@ -81,11 +81,11 @@ fn a_pipeline_with_other_preprocessing_is_refused_by_name() {
     }
 }
 
-/// Open loop on sensors fitted as on the panda (softer gels, brighter
-/// light than the demonstration robot's): pushes of 4 N along each tool
-/// axis give velocities along that axis.
-#[test]
-fn the_default_policy_follows_a_push_on_a_robot_it_never_saw() {
+/// The shipped model's answer to each of `PUSHES` (a 4 N push along a
+/// tool axis, none, a 1 N push) on sensors fitted as on the panda (softer
+/// gels, brighter light than the demonstration robot's), the sensors'
+/// noise seeded with `seeds`.
+fn answers_on_the_panda(seeds: (u64, u64)) -> Vec<Vector3<f64>> {
     let (_, bytes) = model("hhd-sfe-pt.onnx");
     let meta = read_metadata_props(&bytes).unwrap();
     let config = PipelineConfig {
@@ -108,69 +108,96 @@ fn the_default_policy_follows_a_push_on_a_robot_it_never_saw() {
         grip_force_n: 20.0,
         finger_separation_m: 0.04,
     };
-    for (axis, push) in [
-        Vector3::x(),
-        -Vector3::x(),
-        Vector3::z(),
-        -Vector3::y(),
-        Vector3::x() * 0.0,
-        Vector3::x() * 0.25,
-    ]
-    .into_iter()
-    .enumerate()
-    {
-        let (mut left, mut right) = (sensor(SensorId::Left, 11), sensor(SensorId::Right, 12));
+    let mut answers = Vec::new();
+    for &(push, force_n) in &PUSHES {
+        let (mut left, mut right) = (
+            sensor(SensorId::Left, seeds.0),
+            sensor(SensorId::Right, seeds.1),
+        );
         let mut pipeline = Pipeline::new(config).unwrap();
         let (mut l, mut r) = (
             Frame::blank(SensorId::Left, 320, 427),
             Frame::blank(SensorId::Right, 320, 427),
         );
-        apply_wrench(
-            &mut left,
-            &mut right,
-            &grasp,
-            &Wrench {
-                force: Vector3::zeros(),
-                torque: Vector3::zeros(),
-            },
-        );
-        left.read_into(&mut l).unwrap();
-        right.read_into(&mut r).unwrap();
+        let mut press = |force: Vector3<f64>, l: &mut Frame, r: &mut Frame| {
+            let torque = Vector3::zeros();
+            apply_wrench(&mut left, &mut right, &grasp, &Wrench { force, torque });
+            left.read_into(l).unwrap();
+            right.read_into(r).unwrap();
+        };
+        press(Vector3::zeros(), &mut l, &mut r);
         pipeline.set_base(SensorId::Left, &l.image).unwrap();
         pipeline.set_base(SensorId::Right, &r.image).unwrap();
-        let force = push * 4.0;
-        apply_wrench(
-            &mut left,
-            &mut right,
-            &grasp,
-            &Wrench {
-                force,
-                torque: Vector3::zeros(),
-            },
-        );
-        left.read_into(&mut l).unwrap();
-        right.read_into(&mut r).unwrap();
+        press(push * force_n, &mut l, &mut r);
         let v = policy
             .infer(pipeline.process(&l.image, &r.image).unwrap())
             .unwrap();
-        let v = Vector3::new(v[0] as f64, v[1] as f64, v[2] as f64);
-        eprintln!("push {axis} {push:?}: v = {v:?} ({:.3} m/s)", v.norm());
-        if push.norm() == 0.0 {
-            // Nobody pushing: the robot stays put (within sensor noise).
-            assert!(v.norm() < 0.01, "at rest: {v:?}");
-            continue;
-        }
-        let cosine = v.dot(&push) / (v.norm() * push.norm());
-        assert!(
-            cosine > 0.9,
-            "push {push:?}: velocity {v:?}, cosine {cosine}"
-        );
-        // The demonstration robot's law: 4 N / 30 N s/m = 0.13 m/s.
-        let law = 4.0 * push.norm() / 30.0;
-        assert!(
-            v.norm() > 0.4 * law && v.norm() < 2.5 * law,
-            "push {push:?}: speed {}",
-            v.norm()
+        answers.push(Vector3::new(v[0] as f64, v[1] as f64, v[2] as f64));
+    }
+    answers
+}
+
+/// Each push: its direction and force (N).
+const PUSHES: [(Vector3<f64>, f64); 6] = [
+    (Vector3::new(1.0, 0.0, 0.0), 4.0),
+    (Vector3::new(-1.0, 0.0, 0.0), 4.0),
+    (Vector3::new(0.0, 0.0, 1.0), 4.0),
+    (Vector3::new(0.0, -1.0, 0.0), 4.0),
+    (Vector3::new(1.0, 0.0, 0.0), 0.0),
+    (Vector3::new(1.0, 0.0, 0.0), 1.0),
+];
+
+/// The demonstration robot's damping: the viscous law v = f / B.
+const DAMPING_NS_PER_M: f64 = 30.0;
+
+/// A push along a tool axis on a robot the model never saw moves it along
+/// that axis, at about the speed the demonstrations' viscous law gives,
+/// and no push does not move it. The bounds are the figures measured
+/// below with a margin of 1.5x (their spread over sensor-noise seeds is
+/// well inside it).
+#[test]
+fn the_default_policy_follows_a_push_on_a_robot_it_never_saw() {
+    let answers = answers_on_the_panda((11, 12));
+    for (&(push, force_n), v) in PUSHES.iter().zip(&answers) {
+        eprintln!(
+            "push {force_n} N along {:?}: v = {:?} ({:.4} m/s, law {:.4}, angle {:.2} deg)",
+            push.as_slice(),
+            v.as_slice(),
+            v.norm(),
+            force_n / DAMPING_NS_PER_M,
+            v.angle(&push).to_degrees()
         );
     }
+    // One gain over the 4 N pushes, fitted by least squares along each
+    // push: measured 1.277 here, 1.260-1.277 over five seeds (11..52).
+    let (mut along, mut law_sq) = (0.0, 0.0);
+    for (&(push, force_n), v) in PUSHES.iter().zip(&answers).filter(|((_, f), _)| *f == 4.0) {
+        let law = force_n / DAMPING_NS_PER_M;
+        along += v.dot(&push) * law;
+        law_sq += law * law;
+        // Measured <= 6.3 deg here, <= 9.2 deg over the five seeds.
+        let angle = v.angle(&push).to_degrees();
+        assert!(
+            angle < 10.0,
+            "push {push:?}: velocity {v:?}, {angle:.1} deg off"
+        );
+    }
+    let gain = along / law_sq;
+    assert!(
+        (gain - 1.27).abs() < 0.04,
+        "gain over the viscous law {gain:.3}"
+    );
+    // 1 N: faster per newton than 4 N (the policy is not linear in force):
+    // measured 1.69 times the law here, 1.68-1.74 over the seeds.
+    let (push, force_n) = PUSHES[5];
+    let gain_1n = answers[5].dot(&push) / (force_n / DAMPING_NS_PER_M);
+    assert!((gain_1n - 1.70).abs() < 0.1, "1 N: gain {gain_1n:.3}");
+    assert!(
+        answers[5].angle(&push).to_degrees() < 10.0,
+        "1 N: {:?}",
+        answers[5]
+    );
+    // Nobody pushing: measured 0.0072 m/s here (sensor noise), 0.0016-0.0072
+    // over the seeds.
+    assert!(answers[4].norm() < 0.011, "at rest: {:?}", answers[4]);
 }
