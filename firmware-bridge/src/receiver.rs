@@ -628,3 +628,138 @@ impl Drop for ReceiverHandle {
         self.stop_thread();
     }
 }
+
+/// The state machine on an injected clock: exact times, no sockets, no
+/// scheduler (the loopback tests run it on a thread in real time).
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MS: u64 = 1_000_000;
+
+    fn receiver() -> Receiver {
+        Receiver::new(ReceiverConfig::new(SocketAddr::from(([127, 0, 0, 1], 0))))
+    }
+
+    /// A velocity set-point from session 7, sent at `sent_ns` on the host's
+    /// clock, handled at `now_ns`.
+    fn velocity(
+        rx: &mut Receiver,
+        sequence: u64,
+        sent_ns: u64,
+        now_ns: u64,
+        v: [f64; 3],
+    ) -> Outcome {
+        let m = Message::new(
+            Header {
+                session: 7,
+                sequence,
+                timestamp_ns: sent_ns,
+            },
+            Body::SetPoint(SetPoint {
+                kind: SetPointKind::Velocity,
+                value: v,
+            }),
+        );
+        let mut bytes = [0u8; MAX_MESSAGE_LEN];
+        let n = m.encode(&mut bytes).unwrap();
+        let mut applied = None;
+        rx.handle(&bytes[..n], now_ns, &mut applied)
+    }
+
+    #[test]
+    fn the_watchdog_trips_one_nanosecond_after_its_period_and_never_before() {
+        let mut rx = receiver();
+        let t0 = 1_000 * MS;
+        assert_eq!(
+            velocity(&mut rx, 1, 5, t0, [0.05, 0.0, 0.0]),
+            Outcome::Accepted
+        );
+        for k in 1..=50 {
+            assert!(!rx.step(t0 + k * MS), "tripped {k} ms after the set-point");
+        }
+        // The wake-up is timed to the deadline, not the next 1 ms tick.
+        assert_eq!(
+            rx.next_wake(t0 + 50 * MS - 300_000),
+            Duration::from_nanos(300_001)
+        );
+        assert_eq!(rx.state(), ReceiverState::Running);
+        assert!(rx.step(t0 + 50 * MS + 1));
+        let snap = rx.snapshot(t0 + 50 * MS + 1);
+        assert_eq!(snap.state, ReceiverState::StoppedByWatchdog);
+        assert_eq!(snap.watchdog_tripped_ns, t0 + 50 * MS + 1);
+        assert_eq!(snap.counters.watchdog_trips, 1);
+        // 0.05 m/s at 20 m/s² is 2.5 ms of braking: at rest on the third tick.
+        for k in 1..=3 {
+            rx.step(t0 + (50 + k) * MS + 1);
+        }
+        let snap = rx.snapshot(0);
+        assert_eq!(snap.velocity, [0.0; 3]);
+        assert_eq!(snap.came_to_rest_ns, t0 + 53 * MS + 1);
+        // Not tripped twice; a fresh set-point resumes.
+        assert!(!rx.step(t0 + 200 * MS));
+        assert_eq!(
+            velocity(&mut rx, 2, 5 + 200 * MS, t0 + 200 * MS, [0.05, 0.0, 0.0]),
+            Outcome::Accepted
+        );
+        assert_eq!(rx.state(), ReceiverState::Running);
+    }
+
+    #[test]
+    fn the_axes_follow_at_their_acceleration_limit_and_a_stall_does_not_teleport_them() {
+        let mut rx = receiver();
+        velocity(&mut rx, 1, 0, 0, [0.1, 0.0, 0.0]);
+        rx.step(0);
+        // 5 m/s²: 0.1 m/s is reached after 20 ms, in 1 ms steps.
+        for k in 1..=10 {
+            rx.step(k * MS);
+        }
+        assert!((rx.snapshot(0).velocity[0] - 0.05).abs() < 1e-12);
+        for k in 11..=30 {
+            velocity(&mut rx, 1 + k, k * MS, k * MS, [0.1, 0.0, 0.0]);
+            rx.step(k * MS);
+        }
+        assert!((rx.snapshot(0).velocity[0] - 0.1).abs() < 1e-12);
+        // A receiver thread descheduled for a second integrates 50 ms of
+        // it, not the second (and then the watchdog stops the axes)...
+        let x = rx.snapshot(0).position[0];
+        assert!(rx.step(1030 * MS));
+        let moved = rx.snapshot(0).position[0] - x;
+        assert!((0.0..=0.1 * 0.05).contains(&moved), "moved {moved} m");
+        // ...and, with a watchdog longer than the stall, exactly 50 ms of it.
+        let mut config = rx.config().clone();
+        config.watchdog = Duration::from_secs(2);
+        let mut rx = Receiver::new(config);
+        velocity(&mut rx, 1, 0, 0, [0.1, 0.0, 0.0]);
+        for k in 0..=30 {
+            rx.step(k * MS);
+        }
+        let x = rx.snapshot(0).position[0];
+        assert!(!rx.step(1030 * MS));
+        let moved = rx.snapshot(0).position[0] - x;
+        assert!((moved - 0.1 * 0.05).abs() < 1e-12, "moved {moved} m");
+    }
+
+    #[test]
+    fn set_points_older_than_the_max_age_are_refused_on_the_receivers_clock() {
+        let mut rx = receiver();
+        // The host's clock is 3 s behind: ages are offsets' changes.
+        let skew = 3_000 * MS;
+        assert_eq!(
+            velocity(&mut rx, 1, 0, skew, [0.05, 0.0, 0.0]),
+            Outcome::Accepted
+        );
+        // Sent 10 ms later, arriving 24 ms after sending: inside 25 ms.
+        assert_eq!(
+            velocity(&mut rx, 2, 10 * MS, skew + 34 * MS, [0.05, 0.0, 0.0]),
+            Outcome::Accepted
+        );
+        // Arriving 26 ms after sending (less 0.4 us of drift allowance): refused.
+        assert_eq!(
+            velocity(&mut rx, 3, 20 * MS, skew + 46 * MS + 500, [0.05, 0.0, 0.0]),
+            Outcome::Refused
+        );
+        assert_eq!(rx.counters().rejected_age, 1);
+        assert_eq!(rx.snapshot(0).applied_sequence, 2);
+    }
+}

@@ -11,7 +11,7 @@ use std::collections::HashMap;
 use std::net::{SocketAddr, UdpSocket};
 use std::time::Duration;
 
-use tactile_firmware_bridge::clock::monotonic_ns;
+use tactile_firmware_bridge::clock::{monotonic_ns, wake_latency};
 use tactile_firmware_bridge::host::{BridgeHost, HostConfig, LinkState};
 use tactile_firmware_bridge::receiver::{Applied, ReceiverConfig, ReceiverHandle};
 use tactile_firmware_bridge::relay::{Direction, Faults, Relay};
@@ -105,9 +105,17 @@ fn normal_streaming_applies_every_set_point_and_reports_position() {
     let status = host.latest().unwrap().status;
     assert_eq!(status.applied_sequence, *sent.keys().max().unwrap());
     assert_eq!(status.state, ReceiverState::Running);
-    // 0.05 m/s along x for 0.4 s, less the 10 ms ramp at 5 m/s².
-    let x = rx.snapshot().position[0];
-    assert!((0.017..0.023).contains(&x), "x = {x}");
+    // 0.05 m/s along x from the first set-point's arrival to the
+    // snapshot, as the receiver's clock measured them (a busy host streams
+    // for longer than 0.4 s), less the 10 ms ramp at 5 m/s² (0.25 mm).
+    // The receiver integrates with the new velocity over each step (about
+    // 1 ms), which gains up to 25 um over the ramp: allow 1 ms of motion.
+    let snap = rx.snapshot();
+    let moving_s = (snap.now_ns - applied[0].applied_ns) as f64 * 1e-9;
+    let want = 0.05 * moving_s - 0.05 * 0.01 / 2.0;
+    let x = snap.position[0];
+    eprintln!("x = {x:.6} m after {moving_s:.4} s, the law gives {want:.6} m");
+    assert!((x - want).abs() < 0.05 * 1e-3, "x = {x} m, want {want} m");
     let snap = rx.shutdown();
     assert_eq!(snap.counters.rejected(), 0);
     assert_eq!(snap.counters.foreign, 0);
@@ -204,19 +212,27 @@ fn the_receiver_stops_within_its_watchdog_when_the_host_goes_silent() {
     }
     let snap = rx.snapshot();
     assert_eq!(snap.state, ReceiverState::StoppedByWatchdog);
+    let latency_ms = wake_latency(50, Duration::from_millis(1)).as_secs_f64() * 1e3;
+    eprintln!("this host wakes a sleeping thread up to {latency_ms:.2} ms late");
     let trip_ms = (snap.watchdog_tripped_ns - snap.last_valid_ns) as f64 * 1e-6;
     let rest_ms = (snap.came_to_rest_ns - snap.last_valid_ns) as f64 * 1e-6;
     eprintln!(
         "watchdog: stopped {trip_ms:.2} ms after the last set-point, at rest after {rest_ms:.2} ms"
     );
-    // Never early; late by the 1 ms tick and the scheduler (this machine
-    // is shared: allow 15 ms).
+    // Never early; late by at most the 1 ms tick and the scheduler's
+    // wake-up latency as measured now (4x, plus 2 ms: it varies).
+    let late_ms = 1.0 + 4.0 * latency_ms + 2.0;
     assert!(
-        (50.0..65.0).contains(&trip_ms),
-        "tripped {trip_ms} ms after the last valid message"
+        trip_ms > 50.0 && trip_ms < 50.0 + late_ms,
+        "tripped {trip_ms} ms after the last valid message (allowed 50-{} ms)",
+        50.0 + late_ms
     );
-    // 0.05 m/s at 20 m/s² comes to rest in 2.5 ms.
-    assert!(rest_ms >= trip_ms && rest_ms < trip_ms + 6.0, "{rest_ms}");
+    // 0.05 m/s at 20 m/s² comes to rest in 2.5 ms, less the step at the
+    // trip, which brakes over the time since the step before (up to a tick).
+    assert!(
+        rest_ms >= trip_ms + 1.5 && rest_ms < trip_ms + 3.0 + late_ms,
+        "{rest_ms}"
+    );
     assert_eq!(snap.velocity, [0.0; 3]);
     // Statuses stop with the host's traffic; the receiver sends one more
     // when its watchdog trips (about when the host would call the link

@@ -10,6 +10,7 @@ use nalgebra::Vector3;
 use tactile::ErrorKind;
 use tactile::controller::runner::FixedRateRunner;
 use tactile::controller::{CommandStage, Hold, LatestValue, ShapingConfig, TactileVelocity};
+use tactile::embodiment::udp::bridge::clock::wake_latency;
 use tactile::embodiment::udp::bridge::receiver::{AxisLimits, ReceiverConfig, ReceiverHandle};
 use tactile::embodiment::udp::bridge::wire::{ReceiverState, SetPoint, SetPointKind};
 use tactile::embodiment::udp::{UdpConfig, UdpEmbodiment};
@@ -145,9 +146,17 @@ fn a_receiver_that_dies_mid_run_fails_the_command_and_stop_still_works() {
     };
     assert_eq!(e.kind(), ErrorKind::Io);
     assert!(e.to_string().contains("link down"), "{e}");
-    // Noticed after the 200 ms down threshold, not long after.
+    // Noticed after the 200 ms down threshold (counted from the last
+    // status, up to one 10 ms command before `t`), and late by at most a
+    // command's 10 ms and the scheduler's wake-up latency measured now.
     let ms = t.elapsed().as_secs_f64() * 1e3;
-    assert!((190.0..400.0).contains(&ms), "{ms} ms");
+    let latency_ms = wake_latency(50, Duration::from_millis(1)).as_secs_f64() * 1e3;
+    let late_ms = 10.0 + 4.0 * latency_ms + 2.0;
+    assert!(
+        ms > 190.0 && ms < 200.0 + late_ms,
+        "{ms} ms (allowed 190-{} ms)",
+        200.0 + late_ms
+    );
     robot.stop().expect("a stop is sent even to a silent robot");
 }
 

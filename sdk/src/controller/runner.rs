@@ -8,11 +8,13 @@
 
 use std::time::Duration;
 
-use crate::clock::monotonic_ns;
+use crate::clock::{Clock, Monotonic, monotonic_ns};
 
-/// The loop's clock and sleeping.
+/// The loop's deadlines, on a [`Clock`] (the host's monotonic clock unless
+/// a test gives another).
 #[derive(Debug, Clone)]
-pub struct FixedRateRunner {
+pub struct FixedRateRunner<C: Clock = Monotonic> {
+    clock: C,
     period_ns: u64,
     start_ns: u64,
     /// Index of the next tick.
@@ -25,89 +27,187 @@ pub struct FixedRateRunner {
 pub struct TickTiming {
     /// Tick index.
     pub index: u64,
-    /// Its deadline (start of its period), monotonic ns.
+    /// Its deadline (start of its period), on the runner's clock, ns.
     pub deadline_ns: u64,
-    /// When it actually started, monotonic ns.
+    /// When it actually started (never before the deadline), ns.
     pub start_ns: u64,
 }
 
 impl FixedRateRunner {
-    /// A runner with `period`, its first tick due now.
+    /// A runner with `period` on the monotonic clock, its first tick due now.
     pub fn new(period: Duration) -> Self {
+        Self::with_clock(period, Monotonic)
+    }
+}
+
+impl<C: Clock> FixedRateRunner<C> {
+    /// A runner with `period` on `clock`, its first tick due now.
+    pub fn with_clock(period: Duration, clock: C) -> Self {
         FixedRateRunner {
-            period_ns: period.as_nanos().max(1) as u64,
-            start_ns: monotonic_ns(),
+            period_ns: period.as_nanos().clamp(1, u128::from(u64::MAX)) as u64,
+            start_ns: clock.now_ns(),
+            clock,
             next: 0,
             missed: 0,
         }
     }
 
-    /// Ticks whose period was overrun, in all.
+    /// Ticks whose whole period passed before they could run, in all.
     pub fn missed_deadlines(&self) -> u64 {
         self.missed
     }
 
-    /// Sleeps until the next tick's deadline and returns its timing.
+    /// The clock.
+    pub fn clock(&self) -> &C {
+        &self.clock
+    }
+
+    /// Sleeps until the next tick's deadline and returns its timing. Never
+    /// returns before the deadline, whatever the clock's sleep does.
     pub fn wait(&mut self) -> TickTiming {
-        let mut deadline = self.start_ns + self.next * self.period_ns;
-        let now = monotonic_ns();
-        if now >= deadline + self.period_ns {
+        let mut deadline = self.deadline(self.next);
+        let now = self.clock.now_ns();
+        if now >= deadline.saturating_add(self.period_ns) {
             // Overran: count the deadlines passed, resume at the next one.
             let behind = (now - deadline) / self.period_ns;
             self.missed += behind;
             self.next += behind;
-            deadline = self.start_ns + self.next * self.period_ns;
+            deadline = self.deadline(self.next);
         }
-        sleep_until(deadline);
+        let mut start_ns = self.clock.now_ns();
+        while start_ns < deadline {
+            self.clock.sleep_until(deadline);
+            start_ns = self.clock.now_ns();
+        }
         let timing = TickTiming {
             index: self.next,
             deadline_ns: deadline,
-            start_ns: monotonic_ns(),
+            start_ns,
         };
         self.next += 1;
         timing
     }
-}
 
-/// Sleeps until the monotonic clock reads `deadline_ns` (absolute: a late
-/// wake-up does not push later ticks back).
-fn sleep_until(deadline_ns: u64) {
-    let ts = rustix::time::Timespec {
-        tv_sec: (deadline_ns / 1_000_000_000) as _,
-        tv_nsec: (deadline_ns % 1_000_000_000) as _,
-    };
-    loop {
-        match rustix::thread::clock_nanosleep_absolute(rustix::thread::ClockId::Monotonic, &ts) {
-            Err(rustix::io::Errno::INTR) => continue,
-            _ => return,
-        }
+    fn deadline(&self, tick: u64) -> u64 {
+        self.start_ns
+            .saturating_add(tick.saturating_mul(self.period_ns))
     }
 }
 
 #[cfg(test)]
 mod tests {
+    use std::cell::Cell;
+
     use super::*;
 
+    /// A clock moved by hand: each sleep wakes `late_ns` after its deadline,
+    /// or `early_ns` before it once if set (a spurious wake-up).
+    #[derive(Default)]
+    struct ManualClock {
+        now: Cell<u64>,
+        late_ns: Cell<u64>,
+        early_ns: Cell<u64>,
+        sleeps: Cell<u64>,
+    }
+
+    impl Clock for &ManualClock {
+        fn now_ns(&self) -> u64 {
+            self.now.get()
+        }
+        fn sleep_until(&self, deadline_ns: u64) {
+            self.sleeps.set(self.sleeps.get() + 1);
+            let wake = match self.early_ns.replace(0) {
+                0 => deadline_ns + self.late_ns.get(),
+                early => deadline_ns - early,
+            };
+            self.now.set(self.now.get().max(wake));
+        }
+    }
+
+    const PERIOD: u64 = 2_000_000;
+
     #[test]
-    fn deadlines_are_absolute_and_overruns_are_counted() {
-        let mut runner = FixedRateRunner::new(Duration::from_millis(2));
-        let first = runner.wait();
-        for k in 1..5 {
+    fn deadlines_are_absolute_so_lateness_does_not_accumulate() {
+        let clock = ManualClock::default();
+        clock.now.set(10_000);
+        let mut runner = FixedRateRunner::with_clock(Duration::from_nanos(PERIOD), &clock);
+        // Every wake-up 300 us late, and each tick takes 1 ms: the k-th
+        // tick still starts 300 us after start + k periods.
+        clock.late_ns.set(300_000);
+        for k in 0..100 {
             let t = runner.wait();
             assert_eq!(t.index, k);
-            assert_eq!(t.deadline_ns, first.deadline_ns + k * 2_000_000);
-            assert!(t.start_ns >= t.deadline_ns);
+            assert_eq!(t.deadline_ns, 10_000 + k * PERIOD);
+            assert_eq!(t.start_ns, t.deadline_ns + if k == 0 { 0 } else { 300_000 });
+            clock.now.set(clock.now.get() + 1_000_000);
         }
         assert_eq!(runner.missed_deadlines(), 0);
-        // Overrun by three periods or more: at least two deadlines missed.
-        std::thread::sleep(Duration::from_millis(7));
-        let late = runner.wait();
-        assert!(
-            runner.missed_deadlines() >= 2,
-            "missed {}",
+    }
+
+    #[test]
+    fn an_overrun_skips_to_the_next_deadline_and_counts_the_periods_lost() {
+        let clock = ManualClock::default();
+        let mut runner = FixedRateRunner::with_clock(Duration::from_nanos(PERIOD), &clock);
+        assert_eq!(runner.wait().index, 0);
+        // Tick 0 runs for 3.5 periods: ticks 1 and 2 never start; tick 3
+        // starts at once, half a period late (late, not missed).
+        clock.now.set(3 * PERIOD + PERIOD / 2);
+        let t = runner.wait();
+        assert_eq!(
+            (t.index, t.deadline_ns, t.start_ns),
+            (3, 3 * PERIOD, 3 * PERIOD + PERIOD / 2)
+        );
+        assert_eq!(runner.missed_deadlines(), 2);
+        // Exactly one period late is a missed one too.
+        clock.now.set(5 * PERIOD);
+        assert_eq!(runner.wait().index, 5);
+        assert_eq!(runner.missed_deadlines(), 3);
+        // Back on time: no more.
+        assert_eq!(runner.wait().deadline_ns, 6 * PERIOD);
+        assert_eq!(runner.missed_deadlines(), 3);
+    }
+
+    #[test]
+    fn a_clock_that_wakes_early_does_not_make_a_tick_early() {
+        let clock = ManualClock::default();
+        let mut runner = FixedRateRunner::with_clock(Duration::from_nanos(PERIOD), &clock);
+        runner.wait();
+        clock.early_ns.set(500_000);
+        let t = runner.wait();
+        assert_eq!((t.deadline_ns, t.start_ns), (PERIOD, PERIOD));
+        assert_eq!(clock.sleeps.get(), 2, "slept again after the early wake-up");
+    }
+
+    /// On the host's clock, the one promise a busy machine keeps: never early.
+    #[test]
+    fn on_the_monotonic_clock_no_tick_starts_before_its_deadline() {
+        let mut runner = FixedRateRunner::new(Duration::from_millis(1));
+        for _ in 0..20 {
+            let t = runner.wait();
+            assert!(t.start_ns >= t.deadline_ns, "{t:?}");
+        }
+        eprintln!(
+            "20 ticks at 1 ms: {} missed (not a failure)",
             runner.missed_deadlines()
         );
-        assert!(late.deadline_ns > first.deadline_ns + 5 * 2_000_000);
+    }
+}
+
+/// The clock of a [`run_loop`]: step times are the monotonic clock less
+/// `origin_ns` (the clock the frames are stamped on), and the loop ends
+/// at `end_ns` on it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LoopClock {
+    /// Subtracted from [`monotonic_ns`] (0: the frames are stamped on it).
+    pub origin_ns: u64,
+    /// The loop's end, on the loop's clock.
+    pub end_ns: u64,
+}
+
+impl LoopClock {
+    /// Now, on the loop's clock.
+    pub fn now_ns(&self) -> u64 {
+        monotonic_ns().saturating_sub(self.origin_ns)
     }
 }
 
@@ -137,24 +237,6 @@ pub struct LoopReport {
     pub missed_deadlines: u64,
     /// Ticks holding at zero.
     pub held_ticks: u64,
-}
-
-/// The clock of a [`run_loop`]: step times are the monotonic clock less
-/// `origin_ns` (the clock the frames are stamped on), and the loop ends
-/// at `end_ns` on it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct LoopClock {
-    /// Subtracted from [`monotonic_ns`] (0: the frames are stamped on it).
-    pub origin_ns: u64,
-    /// The loop's end, on the loop's clock.
-    pub end_ns: u64,
-}
-
-impl LoopClock {
-    /// Now, on the loop's clock.
-    pub fn now_ns(&self) -> u64 {
-        monotonic_ns().saturating_sub(self.origin_ns)
-    }
 }
 
 /// Sets its flag when dropped (also while a panic unwinds).
