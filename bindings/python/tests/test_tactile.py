@@ -687,7 +687,8 @@ def test_synthetic_sensor_frames_follow_the_load():
 
 
 def test_camera_reads_a_video_file(tmp_path):
-    cv2 = pytest.importorskip("cv2")
+    import cv2  # in scripts/requirements.txt: a missing OpenCV fails, not skips
+
     video = tmp_path / "gel.avi"
     writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 30, (COLS, ROWS))
     for level in (0, 60, 120):
