@@ -276,7 +276,7 @@ def test_process_writes_into_the_given_array_without_copies(fixtures):
         assert result is out
         assert np.array_equal(out, fixtures.tensor("pair00_rust_hhd.f32", HHD))
         # Re-tared on another pair, the same buffer takes the new values.
-        other = fixtures.pair("pair00")
+        other = fixtures.pair("pair02")
         pipeline.set_base("left", other["left", "base"])
         pipeline.set_base("right", other["right", "base"])
         assert pipeline.process(other["left", "current"], other["right", "current"], out=out) is out
@@ -399,7 +399,7 @@ def test_pipelines_on_two_threads_give_the_rust_tensors(fixtures):
 
 
 def test_one_pipeline_shared_by_two_threads_is_serialised(fixtures):
-    pipeline, images = tared_pipeline(fixtures, "pair00")
+    pipeline, images = tared_pipeline(fixtures, "pair01")
     want = fixtures.tensor("pair01_rust_hhd.f32", HHD)
     matches = []
 
