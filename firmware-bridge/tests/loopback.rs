@@ -147,11 +147,20 @@ fn loss_duplication_reordering_and_corruption_never_apply_a_bad_set_point() {
         host.counters()
     );
     assert!(r.dropped > 50 && r.duplicated > 50 && r.delayed > 50 && r.corrupted > 50);
-    // Every corrupted datagram was refused by its CRC or its format.
-    assert_eq!(c.rejected_crc + c.rejected_format, r.corrupted);
+    // Every corrupted datagram that arrived was refused by its CRC or its
+    // format. A receiver thread descheduled long enough (a busy host) loses
+    // a few datagrams in its small socket buffer; those are counted apart.
+    let lost = r.forwarded.saturating_sub(c.received);
+    eprintln!("{lost} datagrams lost in the receiver's socket buffer");
+    let refused = c.rejected_crc + c.rejected_format;
+    assert!(
+        refused <= r.corrupted && refused + lost >= r.corrupted,
+        "{c:?} {r:?}"
+    );
     assert!(c.rejected_crc > 0);
-    // Each duplicate refused by its sequence; delayed ones mostly too.
-    assert!(c.rejected_sequence >= r.duplicated, "{c:?} {r:?}");
+    // Each duplicate refused by its sequence (unless lost); delayed ones
+    // mostly too.
+    assert!(c.rejected_sequence + lost >= r.duplicated, "{c:?} {r:?}");
     assert!(c.rejected_sequence <= r.duplicated + r.delayed);
     // Everything that arrived is accounted for.
     assert_eq!(
@@ -163,8 +172,9 @@ fn loss_duplication_reordering_and_corruption_never_apply_a_bad_set_point() {
     // The host refused corrupted and out-of-order statuses.
     let h = host.counters();
     let back = relay.counters().to_host;
-    assert_eq!(h.rejected_decode, back.corrupted);
-    assert!(h.rejected_sequence >= back.duplicated);
+    let lost_back = back.forwarded.saturating_sub(h.link.received);
+    assert!(h.rejected_decode <= back.corrupted && h.rejected_decode + lost_back >= back.corrupted);
+    assert!(h.rejected_sequence + lost_back >= back.duplicated);
 }
 
 #[test]
