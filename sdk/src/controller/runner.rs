@@ -57,11 +57,6 @@ impl<C: Clock> FixedRateRunner<C> {
         self.missed
     }
 
-    /// The clock.
-    pub fn clock(&self) -> &C {
-        &self.clock
-    }
-
     /// Sleeps until the next tick's deadline and returns its timing. Never
     /// returns before the deadline, whatever the clock's sleep does.
     pub fn wait(&mut self) -> TickTiming {
