@@ -2,6 +2,7 @@
 //! schemas (`ros2msg`, dependencies appended as `MSG:` sections, as ROS 2
 //! bag writers embed them) and their CDR encoding.
 
+use super::ReadLimits;
 use super::cdr::{CdrReader, CdrWriter};
 use crate::error::{Error, Result};
 
@@ -133,20 +134,56 @@ pub struct ImageMsg<'a> {
     pub data: &'a [u8],
 }
 
-/// Decodes a `sensor_msgs/msg/Image`.
+/// Decodes a `sensor_msgs/msg/Image` within the default [`ReadLimits`].
 pub fn decode_image(data: &[u8]) -> Result<ImageMsg<'_>> {
-    let mut r = CdrReader::new(data, "sensor_msgs/msg/Image")?;
+    decode_image_within(data, &ReadLimits::default())
+}
+
+/// Decodes a `sensor_msgs/msg/Image`, refusing one whose sizes are over
+/// `limits` (or zero) before anything uses them, and one whose data does
+/// not hold `height` rows of `step` bytes, each a row of `width` pixels of
+/// a known encoding (`rgb8`, `bgr8`: 3 bytes; `mono8`: 1).
+pub fn decode_image_within<'a>(data: &'a [u8], limits: &ReadLimits) -> Result<ImageMsg<'a>> {
+    let mut r = CdrReader::new(data, IMAGE)?;
     let header = read_header(&mut r)?;
     let height = r.u32()?;
     let width = r.u32()?;
+    for (field, value) in [("height", height), ("width", width)] {
+        if value > limits.max_image_side {
+            return Err(Error::invalid(
+                IMAGE,
+                format!(
+                    "{field} {value} is over the limit of {} (ReadLimits::max_image_side)",
+                    limits.max_image_side
+                ),
+            ));
+        }
+        if value == 0 {
+            return Err(Error::invalid(
+                IMAGE,
+                format!("{field} 0 is under the limit of 1 (an image has pixels)"),
+            ));
+        }
+    }
     let encoding = r.string()?;
     let _big_endian = r.u8()?;
     let step = r.u32()?;
     let data = r.bytes()?;
-    let need = u64::from(step) * u64::from(height);
-    if (data.len() as u64) < need || u64::from(step) < u64::from(width) {
+    let bytes_per_pixel = match encoding {
+        "rgb8" | "bgr8" => 3,
+        "mono8" => 1,
+        _ => 1, // at least a byte a pixel; the reader refuses the encoding
+    };
+    if u64::from(step) < u64::from(width) * bytes_per_pixel {
         return Err(Error::invalid(
-            "sensor_msgs/msg/Image",
+            IMAGE,
+            format!("step {step} is shorter than a row of {width} {encoding} pixels"),
+        ));
+    }
+    let need = u64::from(step) * u64::from(height);
+    if (data.len() as u64) < need {
+        return Err(Error::invalid(
+            IMAGE,
             format!(
                 "{} bytes of data for {height} rows of step {step} (width {width})",
                 data.len()

@@ -10,11 +10,13 @@
 //! (`WrenchStamped`, tool frame). Other topics are ignored when reading.
 
 mod cdr;
+mod limits;
 mod mcap_read;
 pub mod messages;
 mod reader;
 mod writer;
 
+pub use limits::{MAX_RECORDER_CHUNK_BYTES, MAX_RECORDER_MESSAGE_BYTES, ReadLimits};
 pub use reader::{Pacing, RecordedFrame, Recording, ReplaySensor, Stamped};
 pub use writer::{Recorder, RecorderOptions};
 

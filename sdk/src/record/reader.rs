@@ -4,13 +4,15 @@
 //! replay costs a copy per frame. The reader is lenient where the file is
 //! damaged and strict where it is wrong: a file cut short (a recorder that
 //! was killed, a partial copy) yields the messages of its complete chunks
-//! and says so in [`Recording::truncated`]; a file that is not MCAP, or
-//! whose images are not what they claim, is an error.
+//! and says so in [`Recording::truncated`]; a file that is not MCAP, whose
+//! images are not what they claim, or that asks for more than its
+//! [`ReadLimits`] allow, is an error.
 
 use std::collections::HashMap;
 use std::path::Path;
 use std::sync::Arc;
 
+use super::ReadLimits;
 use super::messages::{self, COMPRESSED_IMAGE, IMAGE, POSE_STAMPED, TWIST_STAMPED, WRENCH_STAMPED};
 use super::{
     POSE_TOPIC, TWIST_TOPIC, WRENCH_TOPIC, base_topic, compressed_base_topic,
@@ -60,35 +62,37 @@ pub struct Recording {
     pub truncated: Option<String>,
 }
 
-fn decode_frame(data: &[u8], log_time: u64, topic: &str) -> Result<RecordedFrame> {
-    let msg = messages::decode_image(data)?;
+fn decode_frame(
+    data: &[u8],
+    log_time: u64,
+    topic: &str,
+    limits: &ReadLimits,
+) -> Result<RecordedFrame> {
+    // decode_image_within holds every size field to the limits before it
+    // is used, and checks the data holds `height` rows of `step` bytes each
+    // at least a row of pixels: the loop below is bounded by the data, the
+    // buffer by three times it.
+    let msg = messages::decode_image_within(data, limits)?;
     let (rows, cols) = (msg.height as usize, msg.width as usize);
     let step = msg.step as usize;
-    let mut rgb = Vec::with_capacity(rows * cols * 3);
-    let row = |y: usize| &msg.data[y * step..y * step + step];
-    match msg.encoding {
-        "rgb8" | "bgr8" if step >= cols * 3 => {
-            for y in 0..rows {
-                let r = &row(y)[..cols * 3];
-                if msg.encoding == "rgb8" {
-                    rgb.extend_from_slice(r);
-                } else {
-                    rgb.extend(r.chunks_exact(3).flat_map(|p| [p[2], p[1], p[0]]));
-                }
-            }
-        }
-        "mono8" => {
-            for y in 0..rows {
-                rgb.extend(row(y)[..cols].iter().flat_map(|&v| [v, v, v]));
-            }
-        }
+    let bytes_per_pixel = match msg.encoding {
+        "rgb8" | "bgr8" => 3,
+        "mono8" => 1,
         other => {
             return Err(Error::invalid(
                 "recorded image",
-                format!(
-                    "{topic}: encoding {other:?} with step {step} for width {cols} (supported: rgb8, bgr8, mono8)"
-                ),
+                format!("{topic}: encoding {other:?} (supported: rgb8, bgr8, mono8)"),
             ));
+        }
+    };
+    let mut rgb = Vec::with_capacity(rows * cols * 3);
+    let row = |y: usize| &msg.data[y * step..y * step + step];
+    for y in 0..rows {
+        let r = &row(y)[..cols * bytes_per_pixel];
+        match msg.encoding {
+            "rgb8" => rgb.extend_from_slice(r),
+            "bgr8" => rgb.extend(r.chunks_exact(3).flat_map(|p| [p[2], p[1], p[0]])),
+            _ => rgb.extend(r.iter().flat_map(|&v| [v, v, v])),
         }
     }
     Ok(RecordedFrame {
@@ -133,36 +137,48 @@ struct CompressedFrames {
     bases: [Vec<Packed>; 2],
 }
 
-/// What the compressed images of a file may decode to, at most: 64 times
-/// the file, and at least 256 MiB (a few seconds of GelSlim pairs). A
-/// small file of highly compressible images must not claim the machine.
-fn decoded_budget(file_bytes: usize) -> usize {
-    file_bytes.saturating_mul(64).max(256 << 20)
-}
-
 impl Recording {
-    /// Reads `path`.
+    /// Reads `path` within the default [`ReadLimits`].
     ///
-    /// Errors: the file cannot be read or is not MCAP ([`crate::ErrorKind::Io`],
-    /// [`crate::ErrorKind::Decode`]); a known topic holds a message that does
-    /// not decode, or images of different sizes ([`crate::ErrorKind::InvalidArgument`]).
+    /// Errors: the file cannot be read ([`crate::ErrorKind::Io`]); it is not
+    /// MCAP, a known topic holds a message that does not decode, its images
+    /// differ in size, or it asks for more than the limits allow
+    /// ([`crate::ErrorKind::Decode`], naming the file, the topic or the
+    /// chunk, and the limit).
     pub fn open(path: impl AsRef<Path>) -> Result<Recording> {
+        Recording::open_with(path, &ReadLimits::default())
+    }
+
+    /// Reads `path` within `limits`.
+    pub fn open_with(path: impl AsRef<Path>, limits: &ReadLimits) -> Result<Recording> {
         let path = path.as_ref();
         let bytes = std::fs::read(path).map_err(|error| Error::Io {
             path: path.to_owned(),
             error,
         })?;
-        Recording::from_bytes(&bytes, &path.display().to_string())
+        Recording::from_bytes_with(&bytes, &path.display().to_string(), limits)
     }
 
-    /// Reads a recording held in memory; `name` names it in errors.
+    /// Reads a recording held in memory within the default [`ReadLimits`];
+    /// `name` names it in errors.
     pub fn from_bytes(bytes: &[u8], name: &str) -> Result<Recording> {
-        Recording::from_bytes_within(bytes, name, decoded_budget(bytes.len()))
+        Recording::from_bytes_with(bytes, name, &ReadLimits::default())
     }
 
-    /// As [`Recording::from_bytes`], its compressed images decoding to at
-    /// most about `budget` bytes.
-    fn from_bytes_within(bytes: &[u8], name: &str, budget: usize) -> Result<Recording> {
+    /// Reads a recording held in memory within `limits`.
+    pub fn from_bytes_with(bytes: &[u8], name: &str, limits: &ReadLimits) -> Result<Recording> {
+        Recording::from_bytes_within(bytes, name, limits, limits.decoded_budget(bytes.len()))
+    }
+
+    /// As [`Recording::from_bytes_with`], its compressed images decoding to
+    /// at most about `budget` bytes in all (its chunks decompress to at most
+    /// the limits' budget in all).
+    fn from_bytes_within(
+        bytes: &[u8],
+        name: &str,
+        limits: &ReadLimits,
+        budget: u64,
+    ) -> Result<Recording> {
         let decode = |reason: String| Error::Decode {
             path: name.into(),
             reason,
@@ -171,8 +187,9 @@ impl Recording {
         let mut compressed = CompressedFrames::default();
         let mut count = 0u64;
         let mut failure: Option<Error> = None;
-        let read = super::mcap_read::read(bytes, |channels, message| {
-            let result = rec.add(channels, &message, name, &mut compressed);
+        let chunk_budget = limits.decoded_budget(bytes.len());
+        let read = super::mcap_read::read(bytes, limits, chunk_budget, |channels, message| {
+            let result = rec.add(channels, &message, name, limits, &mut compressed);
             count += 1;
             result.map_err(|e| {
                 let text = e.to_string();
@@ -185,13 +202,13 @@ impl Recording {
         }
         match read {
             Err(reason) => return Err(decode(reason)),
-            Ok((_, super::mcap_read::Stop::Damaged(why))) if count == 0 => {
+            Ok(super::mcap_read::Stop::Damaged(why)) if count == 0 => {
                 return Err(decode(format!("no readable message ({why})")));
             }
-            Ok((_, super::mcap_read::Stop::Damaged(why))) => {
+            Ok(super::mcap_read::Stop::Damaged(why)) => {
                 rec.truncated = Some(format!("stopped after {count} messages: {why}"));
             }
-            Ok((_, super::mcap_read::Stop::End)) => {}
+            Ok(super::mcap_read::Stop::End) => {}
         }
         if rec.truncated.is_none() && !bytes.ends_with(MAGIC) {
             // A file without its closing magic was cut short even where the
@@ -200,7 +217,7 @@ impl Recording {
                 "the file ends without its footer after {count} messages (cut short?)"
             ));
         }
-        let mut decoded = 0usize;
+        let mut decoded = 0u64;
         for side in 0..2 {
             for (raw, packed) in [
                 (&mut rec.frames[side], &compressed.frames[side]),
@@ -213,13 +230,14 @@ impl Recording {
                 for p in packed {
                     if decoded > budget {
                         return Err(decode(format!(
-                            "its compressed images decode to more than {budget} bytes"
+                            "its compressed images decode to more than {budget} bytes \
+                             (ReadLimits::decoded_bytes_per_file_byte, min_decoded_bytes)"
                         )));
                     }
                     let frame = p
                         .decode()
                         .map_err(|e| decode(format!("{} message {}: {e}", p.topic, p.sequence)))?;
-                    decoded += frame.image.as_bytes().len();
+                    decoded += frame.image.as_bytes().len() as u64;
                     raw.push(frame);
                 }
             }
@@ -234,6 +252,7 @@ impl Recording {
         channels: &HashMap<u16, super::mcap_read::Channel>,
         message: &super::mcap_read::Message<'_>,
         name: &str,
+        limits: &ReadLimits,
         compressed: &mut CompressedFrames,
     ) -> Result<()> {
         let decode = |reason: String| Error::Decode {
@@ -287,7 +306,7 @@ impl Recording {
                 });
             } else {
                 known(IMAGE)?;
-                let frame = decode_frame(data, message.log_time, topic).map_err(wrap)?;
+                let frame = decode_frame(data, message.log_time, topic, limits).map_err(wrap)?;
                 let list = if base {
                     &mut self.bases
                 } else {
@@ -677,8 +696,9 @@ mod tests {
 
     #[test]
     fn compressed_images_decode_within_a_budget() {
-        assert_eq!(decoded_budget(1 << 20), 256 << 20);
-        assert_eq!(decoded_budget(100 << 20), 6400 << 20);
+        let limits = ReadLimits::default();
+        assert_eq!(limits.decoded_budget(1 << 20), 256 << 20);
+        assert_eq!(limits.decoded_budget(100 << 20), 6400 << 20);
         // Each 24 x 32 frame decodes to 2304 bytes.
         let file = png_file(&picture(24, 32, 5));
         let msgs: Vec<_> = (0..3u64)
@@ -686,14 +706,132 @@ mod tests {
             .collect();
         let bytes = mcap_file(&msgs);
         assert_eq!(
-            Recording::from_bytes_within(&bytes, "b", 3 * 2304)
+            Recording::from_bytes_within(&bytes, "b", &limits, 3 * 2304)
                 .unwrap()
                 .frames[0]
                 .len(),
             3
         );
-        let e = Recording::from_bytes_within(&bytes, "b", 2000).unwrap_err();
+        let e = Recording::from_bytes_within(&bytes, "b", &limits, 2000).unwrap_err();
         assert!(e.to_string().contains("more than 2000 bytes"), "{e}");
+    }
+
+    /// A `sensor_msgs/msg/Image` with any sizes and data.
+    fn image_msg(height: u32, width: u32, encoding: &str, step: u32, data: &[u8]) -> Vec<u8> {
+        let mut w = CdrWriter::default();
+        w.start()
+            .i32(1)
+            .u32(0)
+            .string("gel")
+            .u32(height)
+            .u32(width)
+            .string(encoding)
+            .u8(0)
+            .u32(step)
+            .bytes(data);
+        w.finish().to_vec()
+    }
+
+    #[test]
+    fn image_sizes_are_held_to_the_limits_before_they_size_anything() {
+        const TOPIC: &str = "/gelslim/left/image";
+        let max = u32::MAX;
+        // (height, width, encoding, step, data bytes, what the error says)
+        let cases: [(u32, u32, &str, u32, usize, &str); 8] = [
+            // The issue's header: 2^32 - 1 empty rows, once a 4-billion
+            // iteration loop.
+            (
+                max,
+                0,
+                "rgb8",
+                0,
+                0,
+                "height 4294967295 is over the limit of 8192",
+            ),
+            (
+                max,
+                0,
+                "mono8",
+                0,
+                0,
+                "height 4294967295 is over the limit of 8192",
+            ),
+            (
+                1,
+                max,
+                "rgb8",
+                max,
+                0,
+                "width 4294967295 is over the limit of 8192",
+            ),
+            (
+                8193,
+                1,
+                "mono8",
+                1,
+                8193,
+                "height 8193 is over the limit of 8192",
+            ),
+            (
+                1,
+                8193,
+                "mono8",
+                8193,
+                8193,
+                "width 8193 is over the limit of 8192",
+            ),
+            // Within the side limit, but no columns: rows of nothing.
+            (8000, 0, "rgb8", 0, 0, "width 0 is under the limit of 1"),
+            (
+                0,
+                8000,
+                "rgb8",
+                24000,
+                0,
+                "height 0 is under the limit of 1",
+            ),
+            // A step shorter than a row (rows would read each other's bytes).
+            (
+                8000,
+                100,
+                "rgb8",
+                100,
+                800_000,
+                "step 100 is shorter than a row of 100 rgb8",
+            ),
+        ];
+        for (height, width, encoding, step, bytes, says) in cases {
+            let msg = image_msg(height, width, encoding, step, &vec![7; bytes]);
+            let file = mcap_file(&[(TOPIC, IMAGE, 5, msg)]);
+            let err = Recording::from_bytes(&file, "sizes.mcap").unwrap_err();
+            assert_eq!(err.kind(), crate::ErrorKind::Decode, "{err}");
+            let text = err.to_string();
+            assert!(
+                text.contains("sizes.mcap") && text.contains(TOPIC) && text.contains(says),
+                "{height}x{width} {encoding} step {step}: {text}"
+            );
+            if says.contains("over the limit") {
+                assert!(text.contains("(ReadLimits::max_image_side)"), "{text}");
+            }
+        }
+        // The limit is the caller's: an image over a lowered one is refused,
+        // and the same image reads under the default.
+        let msg = image_msg(2, 3, "mono8", 3, &[1, 2, 3, 4, 5, 6]);
+        let file = mcap_file(&[(TOPIC, IMAGE, 5, msg)]);
+        let small = ReadLimits {
+            max_image_side: 2,
+            ..ReadLimits::default()
+        };
+        let err = Recording::from_bytes_with(&file, "small", &small).unwrap_err();
+        assert!(
+            err.to_string().contains("width 3 is over the limit of 2"),
+            "{err}"
+        );
+        let rec = Recording::from_bytes(&file, "small").unwrap();
+        assert_eq!(
+            rec.frames[0][0].image.as_bytes(),
+            &[1, 1, 1, 2, 2, 2, 3, 3, 3, 4, 4, 4, 5, 5, 5, 6, 6, 6]
+        );
     }
 
     #[test]
