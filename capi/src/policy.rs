@@ -133,6 +133,8 @@ pub unsafe extern "C" fn tactile_policy_load(
         let onnx = OnnxOptions {
             library,
             intra_threads: opts.intra_threads as usize,
+            // The load and warm-up limits keep their defaults.
+            ..OnnxOptions::default()
         };
         let policy = OnnxPolicy::from_bytes(path, &bytes, &config, &onnx)?;
         *out_policy = handle::register(Kind::Policy, tactile_policy::new(policy))?;

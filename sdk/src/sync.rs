@@ -156,6 +156,32 @@ impl Condvar {
         }
     }
 
+    /// As [`Condvar::wait`], giving up after `timeout` (as
+    /// `std::sync::Condvar::wait_timeout`; the flag says it timed out).
+    pub fn wait_timeout<'a, T>(
+        &self,
+        guard: MutexGuard<'a, T>,
+        timeout: std::time::Duration,
+    ) -> LockResult<(MutexGuard<'a, T>, bool)> {
+        let MutexGuard { release, inner } = guard;
+        let tag = release.0;
+        drop(release);
+        let relock = |inner| {
+            client_request(HAPPENS_AFTER, tag);
+            MutexGuard {
+                release: Release(tag),
+                inner,
+            }
+        };
+        match self.inner.wait_timeout(inner, timeout) {
+            Ok((g, t)) => Ok((relock(g), t.timed_out())),
+            Err(poisoned) => {
+                let (g, t) = poisoned.into_inner();
+                Err(PoisonError::new((relock(g), t.timed_out())))
+            }
+        }
+    }
+
     /// Wakes every waiter.
     pub fn notify_all(&self) {
         self.inner.notify_all();

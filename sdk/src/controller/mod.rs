@@ -60,6 +60,19 @@ impl<P: Policy> PerceptionStage<P> {
     /// ([`ErrorKind::Model`]); the pipeline cannot be built.
     pub fn new(config: PipelineConfig, policy: P) -> Result<Self> {
         let contract = policy.contract();
+        // The image size first: a model trained on other images can have
+        // the same grid (310x427 and 320x427 both give 13x18).
+        let sensors = [config.image_rows, config.image_cols];
+        if contract.image_size != sensors {
+            return Err(Error::Model {
+                model: "policy".into(),
+                field: crate::policy::IMAGE_SIZE_KEY.into(),
+                reason: format!(
+                    "the model was trained on {}x{} images but the pipeline takes {}x{}",
+                    contract.image_size[0], contract.image_size[1], sensors[0], sensors[1]
+                ),
+            });
+        }
         if contract.input_shape != config.tensor_shape()
             || contract.representation.name() != config.representation.name()
             || contract.preprocessing != config.mode

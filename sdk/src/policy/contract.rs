@@ -12,6 +12,17 @@ pub const INPUT_NAME: &str = "tactile";
 /// Name of the model's one output.
 pub const OUTPUT_NAME: &str = "velocity";
 
+/// The metadata key of the sensor image size a model was trained on,
+/// `ROWSxCOLS` (`320x427`). Not among [`metadata_keys`]: a model that does
+/// not carry it (every model written before it existed) is taken to have
+/// been trained on [`UNDECLARED_IMAGE_SIZE`].
+pub const IMAGE_SIZE_KEY: &str = "tactile.image_size";
+
+/// The image size, `(rows, cols)`, of a model that does not declare
+/// [`IMAGE_SIZE_KEY`]: the GelSlim 4.0 image, the only size the contract
+/// named before the key existed.
+pub const UNDECLARED_IMAGE_SIZE: (usize, usize) = (320, 427);
+
 /// The metadata keys every model must carry.
 pub fn metadata_keys() -> [&'static str; 6] {
     [
@@ -39,6 +50,9 @@ pub struct ModelMetadata {
     pub velocity_units: String,
     /// JSON: architecture, training data, seed, metrics.
     pub model_card: String,
+    /// The sensor image size it was trained on, `ROWSxCOLS`
+    /// ([`IMAGE_SIZE_KEY`]); `None` when the model does not say.
+    pub image_size: Option<String>,
 }
 
 impl ModelMetadata {
@@ -55,10 +69,12 @@ impl ModelMetadata {
             velocity_frame: "tool".into(),
             velocity_units: "m/s".into(),
             model_card: model_card.to_string(),
+            image_size: Some(format!("{}x{}", config.image_rows, config.image_cols)),
         }
     }
 
-    /// `(key, value)` pairs in the order of [`metadata_keys`].
+    /// `(key, value)` pairs in the order of [`metadata_keys`], then
+    /// [`IMAGE_SIZE_KEY`] if present.
     pub fn to_pairs(&self) -> Vec<(String, String)> {
         let values = [
             &self.representation,
@@ -72,6 +88,11 @@ impl ModelMetadata {
             .iter()
             .zip(values)
             .map(|(k, v)| (k.to_string(), v.clone()))
+            .chain(
+                self.image_size
+                    .iter()
+                    .map(|v| (IMAGE_SIZE_KEY.to_string(), v.clone())),
+            )
             .collect()
     }
 }
@@ -87,6 +108,10 @@ pub struct ModelContract {
     pub preprocessing: Mode,
     /// `[C, H, W]` of one input tensor.
     pub input_shape: [usize; 3],
+    /// The sensor image size `[rows, cols]` it was trained on: its
+    /// [`IMAGE_SIZE_KEY`], or [`UNDECLARED_IMAGE_SIZE`] when it has none
+    /// (`metadata.image_size` says which).
+    pub image_size: [usize; 2],
     /// The raw metadata.
     pub metadata: ModelMetadata,
     /// The model card, parsed.
@@ -145,9 +170,19 @@ impl ModelContract {
             velocity_frame: get("tactile.velocity_frame")?,
             velocity_units: get("tactile.velocity_units")?,
             model_card: get("tactile.model_card")?,
+            image_size: metadata.get(IMAGE_SIZE_KEY).cloned(),
         };
         let (gh, gw) = parse_grid(&meta.grid)
             .ok_or_else(|| refuse("tactile.grid", format!("{:?} is not HxW", meta.grid)))?;
+        let trained_on = match &meta.image_size {
+            Some(size) => parse_grid(size).ok_or_else(|| {
+                refuse(
+                    IMAGE_SIZE_KEY,
+                    format!("{size:?} is not ROWSxCOLS (for example \"320x427\")"),
+                )
+            })?,
+            None => UNDECLARED_IMAGE_SIZE,
+        };
         let representation = match meta.representation.as_str() {
             "hhd" => Representation::Hhd,
             "sf" => Representation::ShearField,
@@ -194,6 +229,20 @@ impl ModelContract {
                     "the model takes {:?} but the pipeline produces {:?}",
                     representation.name(),
                     pipeline.representation.name()
+                ),
+            ));
+        }
+        let sensors = (pipeline.image_rows, pipeline.image_cols);
+        if trained_on != sensors {
+            let declared = match meta.image_size {
+                Some(_) => "was trained on",
+                None => "does not declare its image size and is taken to be trained on",
+            };
+            return Err(refuse(
+                IMAGE_SIZE_KEY,
+                format!(
+                    "the model {declared} {}x{} images but the pipeline takes {}x{}",
+                    trained_on.0, trained_on.1, sensors.0, sensors.1
                 ),
             ));
         }
@@ -288,6 +337,7 @@ impl ModelContract {
             representation,
             preprocessing,
             input_shape: expected_shape,
+            image_size: [trained_on.0, trained_on.1],
             metadata: meta,
             model_card,
         })

@@ -11,6 +11,7 @@
 //! model by name, by the one rule of [`ModelDirs`].
 
 mod contract;
+mod finite;
 mod load;
 mod model_builder;
 mod models;
@@ -18,7 +19,8 @@ mod onnx;
 pub mod onnx_proto;
 
 pub use contract::{
-    INPUT_NAME, ModelContract, ModelMetadata, OUTPUT_NAME, metadata_keys, pipeline_for_model,
+    IMAGE_SIZE_KEY, INPUT_NAME, ModelContract, ModelMetadata, OUTPUT_NAME, UNDECLARED_IMAGE_SIZE,
+    metadata_keys, pipeline_for_model,
 };
 pub use load::{LoadOptions, LoadedPolicy, load, load_bytes};
 pub use model_builder::{
@@ -28,7 +30,10 @@ pub use models::{
     DEFAULT_MODEL, LINEAR_BASELINE_MODEL, MODELS_DIR_ENV, ModelDir, ModelDirSource, ModelDirs,
     find_model,
 };
-pub use onnx::{OnnxOptions, OnnxPolicy, find_onnxruntime, read_metadata_props};
+pub use onnx::{
+    MAX_ABANDONED_LOADS, OnnxOptions, OnnxPolicy, abandoned_loads, find_onnxruntime,
+    read_metadata_props, wait_for_abandoned_loads,
+};
 
 use crate::error::Result;
 use crate::perception::Tensor;

@@ -62,6 +62,38 @@ impl ModelBuilder {
         name
     }
 
+    /// Adds `tensor` as an initializer as it is (any type, values in any
+    /// field), named afresh if it has no name; returns its name.
+    pub fn initializer(&mut self, mut tensor: TensorProto) -> String {
+        if tensor.name.is_empty() {
+            tensor.name = self.fresh("init");
+        }
+        let name = tensor.name.clone();
+        self.initializers.push(tensor);
+        name
+    }
+
+    /// Adds a node with several outputs (`Loop`, ...) and returns their
+    /// names.
+    pub fn node_with_outputs(
+        &mut self,
+        op: &str,
+        inputs: &[&str],
+        outputs: usize,
+        attributes: Vec<AttributeProto>,
+    ) -> Vec<String> {
+        let name = self.fresh(&op.to_lowercase());
+        let outs: Vec<String> = (0..outputs).map(|i| format!("{name}_out{i}")).collect();
+        self.nodes.push(NodeProto {
+            input: inputs.iter().map(|s| s.to_string()).collect(),
+            output: outs.clone(),
+            name,
+            op_type: op.to_string(),
+            attribute: attributes,
+        });
+        outs
+    }
+
     fn int_constant(&mut self, data: &[i64]) -> String {
         let name = self.fresh("shape");
         self.initializers.push(TensorProto {
@@ -154,6 +186,7 @@ impl ModelBuilder {
                     name: OUTPUT_NAME.into(),
                     r#type: Some(dims(&[batch, fixed(3)])),
                 }],
+                ..GraphProto::default()
             }),
             opset_import: vec![OperatorSetIdProto {
                 domain: String::new(),
@@ -164,6 +197,7 @@ impl ModelBuilder {
                 .into_iter()
                 .map(|(key, value)| StringStringEntryProto { key, value })
                 .collect(),
+            ..ModelProto::default()
         };
         model.encode_to_vec()
     }

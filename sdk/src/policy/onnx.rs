@@ -3,17 +3,19 @@
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
+use std::sync::{Arc, OnceLock, PoisonError};
+use std::time::{Duration, Instant};
 
 use ort::session::{HasSelectedOutputs, OutputSelector, RunOptions, Session};
 use ort::value::{Tensor as OrtTensor, TensorElementType, TensorRef, ValueType};
 use prost::Message;
 
 use super::contract::{ModelContract, Port};
-use super::onnx_proto::{FLOAT, ModelProto};
+use super::onnx_proto::ModelProto;
 use super::{Policy, Velocity};
 use crate::error::{Error, Result};
 use crate::perception::{PipelineConfig, Tensor};
+use crate::sync::{Condvar, Mutex};
 
 /// Where the setup script installs the library, in a checkout.
 const SETUP_LIBRARY: &str = concat!(
@@ -22,6 +24,25 @@ const SETUP_LIBRARY: &str = concat!(
 );
 
 /// How to run a model.
+///
+/// Loading has two time limits, each measured from the start of its step:
+/// ONNX Runtime building the session ([`OnnxOptions::load_timeout`]:
+/// parsing, graph optimisation, memory planning) and the warm-up
+/// inference on zeros ([`OnnxOptions::warmup_timeout`]). Both run on a
+/// thread of their own that the load waits for. When a limit runs out the
+/// load returns an error at once and gives the work up:
+///
+/// - a warm-up is told to stop (ONNX Runtime's terminate flag, which it
+///   checks between operators and loop iterations) and its thread ends
+///   soon after;
+/// - a session being built cannot be interrupted: ONNX Runtime offers no
+///   way to. Its thread runs on until ONNX Runtime returns, holding a core
+///   and the model's memory, and then drops the session without running
+///   it.
+///
+/// While [`MAX_ABANDONED_LOADS`] such threads are still running, a new load
+/// is refused ([`crate::ErrorKind::Runtime`]), so a model that never loads
+/// cannot pile up threads; [`abandoned_loads`] counts them.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct OnnxOptions {
     /// The ONNX Runtime shared library (it must exist: no other is tried);
@@ -30,6 +51,14 @@ pub struct OnnxOptions {
     pub library: Option<PathBuf>,
     /// Threads inside one operator. 1 keeps the control path predictable.
     pub intra_threads: usize,
+    /// Longest ONNX Runtime may take to build the session. Default 60 s:
+    /// the shipped models take a few milliseconds, and a run under
+    /// valgrind a few seconds.
+    pub load_timeout: Duration,
+    /// Longest the warm-up (one inference on zeros, then one through the
+    /// batch-1 path) may take. Default 10 s: the shipped models take well
+    /// under a millisecond per inference.
+    pub warmup_timeout: Duration,
 }
 
 impl Default for OnnxOptions {
@@ -37,7 +66,203 @@ impl Default for OnnxOptions {
         OnnxOptions {
             library: None,
             intra_threads: 1,
+            load_timeout: Duration::from_secs(60),
+            warmup_timeout: Duration::from_secs(10),
         }
+    }
+}
+
+/// At most this many loads given up on ([`OnnxOptions`]) may still be
+/// running before new loads are refused.
+pub const MAX_ABANDONED_LOADS: usize = 4;
+
+/// Loads given up on whose thread is still running, and its change.
+static ABANDONED: Mutex<usize> = Mutex::new(0);
+static ABANDONED_CHANGED: Condvar = Condvar::new();
+
+/// How many loads that ran out of time are still running in ONNX Runtime
+/// ([`OnnxOptions`]).
+pub fn abandoned_loads() -> usize {
+    *ABANDONED.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+/// Waits up to `limit` for every load that ran out of time to end; returns
+/// how many are still running (0: all ended).
+pub fn wait_for_abandoned_loads(limit: Duration) -> usize {
+    let deadline = Instant::now() + limit;
+    let mut count = ABANDONED.lock().unwrap_or_else(PoisonError::into_inner);
+    while *count > 0 {
+        let left = deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            break;
+        }
+        count = ABANDONED_CHANGED
+            .wait_timeout(count, left)
+            .unwrap_or_else(PoisonError::into_inner)
+            .0;
+    }
+    *count
+}
+
+/// What the loading thread needs, owned (the caller may return first).
+struct LoadJob {
+    model: String,
+    bytes: Vec<u8>,
+    pipeline: PipelineConfig,
+    intra_threads: usize,
+    env: &'static ort::environment::Environment,
+}
+
+/// Where the loading thread and the waiting caller meet.
+struct Handoff {
+    stage: Mutex<Stage>,
+    changed: Condvar,
+}
+
+enum Stage {
+    /// ONNX Runtime is building the session.
+    Loading,
+    /// The session was built in `load_took`; the warm-up runs since `since`
+    /// and stops when `stop` is terminated.
+    WarmingUp {
+        load_took: Duration,
+        since: Instant,
+        stop: Arc<RunOptions>,
+    },
+    /// The thread ended with this result (`None`: it panicked).
+    Finished(Box<Option<Result<OnnxPolicy>>>),
+    /// The caller gave up waiting; the thread drops what it makes.
+    Abandoned,
+}
+
+impl Handoff {
+    fn lock(&self) -> crate::sync::MutexGuard<'_, Stage> {
+        self.stage.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+
+    /// The session is built: starts the warm-up's clock. False when the
+    /// caller has given up already.
+    fn warming_up(&self, load_took: Duration, stop: Arc<RunOptions>) -> bool {
+        let mut stage = self.lock();
+        if matches!(*stage, Stage::Abandoned) {
+            return false;
+        }
+        *stage = Stage::WarmingUp {
+            load_took,
+            since: Instant::now(),
+            stop,
+        };
+        self.changed.notify_all();
+        true
+    }
+}
+
+/// Hands the loading thread's result over when it ends, however it ends
+/// (a panic leaves `result` empty).
+struct Finish {
+    handoff: Arc<Handoff>,
+    result: Option<Result<OnnxPolicy>>,
+}
+
+impl Drop for Finish {
+    fn drop(&mut self) {
+        let mut stage = self.handoff.lock();
+        if matches!(*stage, Stage::Abandoned) {
+            // Nobody waits for this: drop the result here, and count the
+            // thread out.
+            drop(stage);
+            self.result = None;
+            let mut count = ABANDONED.lock().unwrap_or_else(PoisonError::into_inner);
+            *count = count.saturating_sub(1);
+            ABANDONED_CHANGED.notify_all();
+            return;
+        }
+        *stage = Stage::Finished(Box::new(self.result.take()));
+        self.handoff.changed.notify_all();
+    }
+}
+
+/// Runs `job` on a loading thread and waits for it within the limits of
+/// `options`.
+fn load_in_time(job: LoadJob, options: &OnnxOptions) -> Result<OnnxPolicy> {
+    let model = job.model.clone();
+    let handoff = Arc::new(Handoff {
+        stage: Mutex::new(Stage::Loading),
+        changed: Condvar::new(),
+    });
+    let started = Instant::now();
+    let worker = {
+        let handoff = handoff.clone();
+        std::thread::Builder::new()
+            .name("tactile-model-load".into())
+            .spawn(move || {
+                let mut finish = Finish {
+                    handoff: handoff.clone(),
+                    result: None,
+                };
+                finish.result = OnnxPolicy::build(&job, &handoff).transpose();
+            })
+            .map_err(|e| Error::Runtime {
+                reason: format!("{model}: cannot start the loading thread: {e}"),
+            })?
+    };
+    let mut stage = handoff.lock();
+    loop {
+        let (limit, since) = match &*stage {
+            Stage::Finished(_) => break,
+            Stage::Loading => (options.load_timeout, started),
+            Stage::WarmingUp { since, .. } => (options.warmup_timeout, *since),
+            Stage::Abandoned => return Err(Error::Internal("a load was abandoned twice")),
+        };
+        let waited = since.elapsed();
+        if waited >= limit {
+            let error = match &*stage {
+                Stage::WarmingUp {
+                    load_took, stop, ..
+                } => {
+                    // Stopped, not just left: the thread ends soon.
+                    let _ = stop.terminate();
+                    Error::Runtime {
+                        reason: format!(
+                            "{model}: the warm-up inference did not finish within the warm-up \
+                             limit (OnnxOptions::warmup_timeout) of {limit:?}: stopped after \
+                             {waited:?} (the session was built in {load_took:?})"
+                        ),
+                    }
+                }
+                _ => Error::Runtime {
+                    reason: format!(
+                        "{model}: ONNX Runtime did not finish loading the model within the load \
+                         limit (OnnxOptions::load_timeout) of {limit:?}: gave up after \
+                         {waited:?}; the load runs on in the background until ONNX Runtime \
+                         returns, and is then dropped"
+                    ),
+                },
+            };
+            // Counted in before the thread can count itself out: both
+            // happen under the stage's lock.
+            *ABANDONED.lock().unwrap_or_else(PoisonError::into_inner) += 1;
+            *stage = Stage::Abandoned;
+            return Err(error);
+        }
+        stage = handoff
+            .changed
+            .wait_timeout(stage, limit - waited)
+            .unwrap_or_else(PoisonError::into_inner)
+            .0;
+    }
+    let result = std::mem::replace(&mut *stage, Stage::Abandoned);
+    drop(stage);
+    if let Err(panic) = worker.join() {
+        std::panic::resume_unwind(panic);
+    }
+    // The thread has ended (its `Finish` set the stage): nobody reads
+    // the stage left behind.
+    match result {
+        Stage::Finished(result) => (*result).unwrap_or(Err(Error::Internal(
+            "the loading thread gave no policy and did not panic",
+        ))),
+        _ => Err(Error::Internal("the loading thread ended in another stage")),
     }
 }
 
@@ -178,6 +403,13 @@ impl OnnxPolicy {
     }
 
     /// As [`OnnxPolicy::load`], from the model's bytes; `model` names it in errors.
+    ///
+    /// ONNX Runtime builds the session and runs the warm-up on a thread of
+    /// its own, which this call waits for within
+    /// [`OnnxOptions::load_timeout`] and then
+    /// [`OnnxOptions::warmup_timeout`]. A limit that runs out is an error
+    /// ([`crate::ErrorKind::Runtime`], naming the limit and the time
+    /// waited); see [`OnnxOptions`] for what becomes of the work given up on.
     pub fn from_bytes(
         model: &str,
         bytes: &[u8],
@@ -195,41 +427,67 @@ impl OnnxPolicy {
                 "must be at least 1".to_string(),
             ));
         }
-        // Our own decoding catches what the runtime would only show as NaN
-        // at run time: non-finite weights.
-        let proto = ModelProto::decode(bytes)
-            .map_err(|e| refuse("file", format!("not an ONNX model: {e}")))?;
-        if let Some(graph) = &proto.graph {
-            for init in &graph.initializer {
-                let bad = if init.data_type == FLOAT {
-                    init.float_data.iter().any(|v| !v.is_finite())
-                        || init
-                            .raw_data
-                            .chunks_exact(4)
-                            .any(|b| !f32::from_le_bytes([b[0], b[1], b[2], b[3]]).is_finite())
-                } else {
-                    false
-                };
-                if bad {
-                    return Err(refuse(
-                        &format!("initializer {}", init.name),
-                        "contains NaN or infinite weights".into(),
-                    ));
-                }
+        for (what, limit) in [
+            ("load_timeout", options.load_timeout),
+            ("warmup_timeout", options.warmup_timeout),
+        ] {
+            if limit.is_zero() {
+                return Err(Error::InvalidArgument {
+                    what,
+                    reason: "must be more than zero".into(),
+                });
             }
         }
+        // Our own decoding catches what the runtime would only show as NaN
+        // at run time, if ever before the robot moves: non-finite numbers
+        // anywhere in the file (see `finite`).
+        let proto = ModelProto::decode(bytes)
+            .map_err(|e| refuse("file", format!("not an ONNX model: {e}")))?;
+        super::finite::check_model(model, &proto)?;
+        drop(proto);
         let library = find_onnxruntime(options.library.as_deref())?;
         let env = environment(&library)?;
+        let abandoned = abandoned_loads();
+        if abandoned >= MAX_ABANDONED_LOADS {
+            return Err(Error::Runtime {
+                reason: format!(
+                    "{model}: not loaded: {abandoned} earlier loads that ran out of time are \
+                     still running in ONNX Runtime (at most {MAX_ABANDONED_LOADS})"
+                ),
+            });
+        }
+        let job = LoadJob {
+            model: model.to_string(),
+            bytes: bytes.to_vec(),
+            pipeline: *pipeline,
+            intra_threads: options.intra_threads,
+            env,
+        };
+        load_in_time(job, options)
+    }
+
+    /// Builds the session, checks the contract and warms up: the work of
+    /// the loading thread. `handoff` hears when the session is built (the
+    /// warm-up's limit starts then, and it can stop the warm-up); `Ok(None)`
+    /// when the waiter gave up before the warm-up.
+    fn build(job: &LoadJob, handoff: &Handoff) -> Result<Option<Self>> {
+        let model = job.model.as_str();
+        let refuse = |field: &str, reason: String| Error::Model {
+            model: model.to_string(),
+            field: field.to_string(),
+            reason,
+        };
         let runtime = |what: &str, e: ort::Error| Error::Runtime {
             reason: format!("{model}: {what}: {e}"),
         };
-        let session = Session::builder(env)
+        let started = Instant::now();
+        let session = Session::builder(job.env)
             .map_err(|e| runtime("session builder", e))?
-            .with_intra_threads(options.intra_threads)
+            .with_intra_threads(job.intra_threads)
             .map_err(|e| runtime("intra-op threads", e.into()))?
             .with_inter_threads(1)
             .map_err(|e| runtime("inter-op threads", e.into()))?
-            .commit_from_memory(bytes)
+            .commit_from_memory(&job.bytes)
             .map_err(|e| refuse("file", format!("ONNX Runtime cannot load it: {e}")))?;
         let port = |o: &ort::value::Outlet| match o.dtype() {
             ValueType::Tensor { ty, shape, .. } => Port {
@@ -247,13 +505,16 @@ impl OnnxPolicy {
         let outputs: Vec<Port> = session.outputs().iter().map(port).collect();
         let meta = session.metadata().map_err(|e| runtime("metadata", e))?;
         let mut metadata = HashMap::new();
-        for key in super::metadata_keys() {
+        for key in super::metadata_keys()
+            .into_iter()
+            .chain([super::IMAGE_SIZE_KEY])
+        {
             if let Some(value) = meta.custom(key) {
                 metadata.insert(key.to_string(), value);
             }
         }
         drop(meta);
-        let contract = ModelContract::check(model, &inputs, &outputs, &metadata, pipeline)?;
+        let contract = ModelContract::check(model, &inputs, &outputs, &metadata, &job.pipeline)?;
         let [c, h, w] = contract.input_shape;
         let input = OrtTensor::<f32>::new(session.allocator(), [1, c, h, w])
             .map_err(|e| runtime("input tensor", e))?;
@@ -272,28 +533,47 @@ impl OnnxPolicy {
             contract,
             model: model.to_string(),
         };
+        // The warm-up runs under options the waiter can stop it with.
+        let stop = Arc::new(RunOptions::new().map_err(|e| runtime("run options", e))?);
+        if !handoff.warming_up(started.elapsed(), stop.clone()) {
+            return Ok(None);
+        }
         let zeros = Tensor::zeros(policy.contract.input_shape);
-        policy.infer(&zeros).map_err(|e| match e {
+        let not_finite = |e| match e {
             Error::NonFinite { .. } => refuse(
                 "weights",
                 "the warm-up inference on zeros gave a non-finite velocity".into(),
             ),
             other => other,
-        })?;
-        Ok(policy)
+        };
+        let mut velocity = Vec::with_capacity(1);
+        policy
+            .run(zeros.as_slice(), 1, &mut velocity, Some(&stop))
+            .map_err(not_finite)?;
+        // And once through the batch-1 path, so its first call is warm too.
+        policy.infer(&zeros).map_err(not_finite)?;
+        Ok(Some(policy))
     }
 
-    fn run(&mut self, data: &[f32], n: usize, out: &mut Vec<Velocity>) -> Result<()> {
+    fn run(
+        &mut self,
+        data: &[f32],
+        n: usize,
+        out: &mut Vec<Velocity>,
+        options: Option<&RunOptions>,
+    ) -> Result<()> {
         let [c, h, w] = self.contract.input_shape;
         let model = &self.model;
         let runtime = |e: ort::Error| Error::Runtime {
             reason: format!("{model}: inference: {e}"),
         };
         let input = TensorRef::from_array_view(([n, c, h, w], data)).map_err(runtime)?;
-        let outputs = self
-            .session
-            .run(ort::inputs![super::INPUT_NAME => input])
-            .map_err(runtime)?;
+        let inputs = ort::inputs![super::INPUT_NAME => input];
+        let outputs = match options {
+            Some(options) => self.session.run_with_options(inputs, options),
+            None => self.session.run(inputs),
+        }
+        .map_err(runtime)?;
         let (shape, values) = outputs[super::OUTPUT_NAME]
             .try_extract_tensor::<f32>()
             .map_err(runtime)?;
@@ -377,7 +657,7 @@ impl Policy for OnnxPolicy {
             ));
         }
         let mut out = Vec::with_capacity(n);
-        self.run(tensors, n, &mut out)?;
+        self.run(tensors, n, &mut out, None)?;
         Ok(out)
     }
 }
