@@ -25,6 +25,7 @@ fn record(n: u64, chunk_bytes: u64) -> (Vec<u8>, Vec<[tactile::frame::Frame; 2]>
             RecorderOptions {
                 chunk_bytes,
                 zstd_level: 1,
+                ..RecorderOptions::default()
             },
         )
         .unwrap();
