@@ -133,3 +133,52 @@ fn a_recorder_killed_mid_run_leaves_every_completed_chunk() {
     }
     std::fs::remove_file(&path).unwrap();
 }
+
+/// The file as the kernel has it (what a SIGKILL leaves), read while the
+/// recorder is still open.
+#[test]
+fn a_filled_chunk_and_an_attachment_are_in_the_file_before_the_next_message() {
+    let path = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("recording-open-{}.mcap", std::process::id()));
+    let options = RecorderOptions {
+        chunk_bytes: 64 << 10,
+        ..RecorderOptions::default()
+    };
+    let mut recorder = Recorder::create(&path, options).unwrap();
+    let mut written = 0u64;
+    // Stop right after the message that fills the third chunk: a recorder
+    // that then idles (the robot stopped) must not keep it in memory.
+    while recorder.completed_chunks() < 3 {
+        let t = 1_000_000_000 + written * 10_000_000;
+        let frame = Frame {
+            sensor: SensorId::Left,
+            seq: written,
+            capture_ns: t,
+            receive_ns: t,
+            image: RgbImage::from_vec(ROWS, COLS, noise(written)).unwrap(),
+        };
+        recorder.image(&frame).unwrap();
+        written += 1;
+    }
+    assert_eq!(recorder.completed_messages(), written);
+    let on_disk = Recording::open(&path).unwrap();
+    assert_eq!(
+        on_disk.frames[0].len() as u64,
+        written,
+        "every message written is in the file ({})",
+        on_disk.truncated.as_deref().unwrap_or("")
+    );
+    // The flight log of a fault is in the file as soon as it is attached.
+    let json = br#"{"embodiment":"sim:panda","hold":"fault","records":[]}"#;
+    recorder.attach_json(5, "flight-log.json", json).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    assert!(
+        bytes.windows(json.len()).any(|w| w == json),
+        "the attachment is in the file"
+    );
+    recorder.finish().unwrap();
+    let done = Recording::open(&path).unwrap();
+    assert!(done.truncated.is_none());
+    assert_eq!(done.frames[0].len() as u64, written);
+    std::fs::remove_file(&path).unwrap();
+}
