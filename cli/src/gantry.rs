@@ -60,6 +60,9 @@ pub fn run(args: &Args) -> Result<()> {
     let gantry3d = Profile::by_name("gantry3d")?.robot;
     let mut config = GcodeConfig::marlin(&args.port, &gantry3d);
     config.baud = args.baud;
+    // Bring-up: the jog may start outside the box, to bring it in (moves
+    // from outside may only approach the box); `run` refuses such a start.
+    config.allow_start_outside = true;
     let mut gantry =
         GcodeGantry::connect(config).with_context(|| format!("connecting to {}", args.port))?;
     let state = gantry

@@ -403,3 +403,230 @@ fn a_killed_peer_stops_the_controller_and_nothing_hangs() {
     drop(g);
     assert!(t.elapsed() < Duration::from_secs(1));
 }
+
+// -- Issue 14: G-code held to its limits --------------------------------
+
+/// What the printer reports once the motion has settled, and what the
+/// adapter says it commanded, base frame.
+fn settled(g: &mut GcodeGantry) -> (Vector3<f64>, Vector3<f64>) {
+    g.command(&Command::Velocity(Vector3::zeros()))
+        .expect("zero");
+    // Two fresh reports after every move was answered: the later one is
+    // where the printer stands.
+    g.wait_reports(3, Duration::from_secs(3)).expect("reports");
+    (g.state().expect("state").position, g.commanded_position())
+}
+
+#[test]
+fn g90_is_refused_and_later_relative_moves_still_stop_at_the_soft_limit() {
+    let vp = VirtualPrinter::start(&[]);
+    // No feed override: the printer runs the moves ten times faster than
+    // commanded, so the wall is reached within the second driven.
+    let mut g = GcodeGantry::connect(config(&vp, 100)).expect("connect");
+    let e = g.send_gcode("G90").expect_err("G90 must be refused");
+    assert_eq!(e.kind(), tactile::ErrorKind::InvalidArgument, "{e}");
+    let msg = e.to_string();
+    assert!(
+        msg.contains("G90 is refused") && msg.contains("absolute positioning"),
+        "{msg}"
+    );
+    // Full speed towards +x for 1 s: 200 mm asked, the wall 100 mm away.
+    drive(&mut g, 1.0, |_| Vector3::new(0.2, 0.0, 0.0));
+    let (at, commanded) = settled(&mut g);
+    let wall = 0.21;
+    assert!(
+        (commanded[0] - wall).abs() < 1e-9,
+        "commanded {commanded:?}"
+    );
+    // The printer, not only the bookkeeping, stands at the wall.
+    assert!((at[0] - wall).abs() < 2e-6, "reported {at:?}");
+    assert!(g.stats().clamped_moves >= 1, "{:?}", g.stats());
+    let got = vp.received();
+    assert!(!got.iter().any(|l| l.contains("G90")), "{got:?}");
+    assert!(g.fault().is_none(), "{:?}", g.fault());
+}
+
+#[test]
+fn modal_and_configuration_lines_are_refused_and_queries_pass() {
+    let vp = VirtualPrinter::start(&[]);
+    let mut g = GcodeGantry::connect(config(&vp, 100)).expect("connect");
+    for (line, word) in [
+        ("G90", "G90"),
+        ("g90", "G90"),
+        ("G090", "G90"),
+        ("G91", "G91"),
+        ("G28", "G28"),
+        ("G28 X", "G28"),
+        ("G20", "G20"),
+        ("G21", "G21"),
+        ("M211 S0", "M211"),
+        ("M92 X100", "M92"),
+        ("M500", "M500"),
+        ("M501", "M501"),
+        ("M502", "M502"),
+        ("M120", "M120"),
+        ("M121", "M121"),
+        ("G92 X0", "G92"),
+        ("T1", "T1"),
+        ("M206 X5", "M206"),
+        ("G2 X1 Y1 I1 F100", "G2"),
+        ("M110 N5", "M110"),
+        ("M112", "M112"),
+        ("M410", "M410"),
+        ("M84", "M84"),
+        ("M220 S200", "M220 S200"),
+        ("G1 X1 E1 F100", "E1"),
+        ("G1 X1 F100 G90", "G90"),
+        ("M42 P13 S255", "M42"),
+    ] {
+        let e = g
+            .send_gcode(line)
+            .expect_err(&format!("{line:?} must be refused"));
+        assert_eq!(e.kind(), tactile::ErrorKind::InvalidArgument, "{e}");
+        let msg = e.to_string();
+        assert!(
+            msg.contains(&format!("{word} is refused")),
+            "{line:?}: {msg}"
+        );
+    }
+    let reports = g.reports();
+    for line in ["M114", "M105", "M115", "M119"] {
+        g.send_gcode(line)
+            .unwrap_or_else(|e| panic!("{line:?} must pass: {e}"));
+    }
+    let got = vp.received_when(Duration::from_secs(3), |got| {
+        got.iter().any(|l| l.contains(" M119*"))
+    });
+    let queries: Vec<&str> = got
+        .iter()
+        .filter_map(|l| {
+            ["M114", "M105", "M115", "M119"]
+                .into_iter()
+                .find(|q| l.contains(&format!(" {q}*")))
+        })
+        .collect();
+    // The start-up's M115 and M114, then the four (periodic polls aside).
+    let asked: Vec<&str> = queries
+        .iter()
+        .copied()
+        .skip_while(|q| *q != "M105")
+        .filter(|q| *q != "M114")
+        .collect();
+    assert_eq!(asked, ["M105", "M115", "M119"], "{got:?}");
+    g.wait_reports(2, Duration::from_secs(2)).expect("reports");
+    assert!(g.reports() > reports);
+    assert!(g.fault().is_none(), "{:?}", g.fault());
+    // Nothing refused reached the printer.
+    for l in &got {
+        for w in [" G90", " G28", " M211", " M500", " M502", " T1", " G92 X0*"] {
+            assert!(!l.contains(w), "{l}");
+        }
+    }
+}
+
+#[test]
+fn a_start_outside_the_workspace_is_refused_naming_the_axis_and_the_limit() {
+    // The virtual printer starts at its origin: below the box on every axis
+    // (x and y from 10 mm, z from 25 mm).
+    let vp = VirtualPrinter::start(&[]);
+    let mut c = test_config(&vp.path);
+    c.init_commands = vec!["M220 S100".into()];
+    let e = match GcodeGantry::connect(c) {
+        Err(e) => e,
+        Ok(_) => panic!("a start outside the workspace must be refused"),
+    };
+    assert_eq!(e.kind(), tactile::ErrorKind::InvalidArgument, "{e}");
+    let msg = e.to_string();
+    assert!(
+        msg.contains("starting position")
+            && msg.contains("printer X 0.000 mm")
+            && msg.contains("10.000 mm")
+            && msg.contains("base x"),
+        "{msg}"
+    );
+    let got = vp.received();
+    assert!(!got.iter().any(|l| l.contains(" G1 ")), "{got:?}");
+}
+
+#[test]
+fn the_window_never_overruns_the_printers_receive_buffer() {
+    // Marlin's 128-byte receive buffer (127 usable), a two-move planner and
+    // a 5 % feed override: the printer falls behind, lines pile up in its
+    // buffer, and eight lines of ~24 bytes would not fit.
+    let vp = VirtualPrinter::start_with_rx_buffer(&[("commandBuffer", "2")], 128);
+    let mut c = config(&vp, 5);
+    c.window = 8;
+    let mut g = GcodeGantry::connect(c).expect("connect");
+    drive(&mut g, 2.0, |t| {
+        Vector3::new(0.05, 0.02 * (t * 3.0).sin(), 0.0)
+    });
+    g.stop().expect("stop");
+    let outcome = g.wait_stopped(Duration::from_secs(3));
+    assert_eq!(outcome, Some(StopOutcome::QuickStopAnswered));
+    let st = g.stats();
+    let (high, dropped) = (vp.rx_high_water(), vp.rx_dropped());
+    eprintln!(
+        "receive buffer: at most {high} of 127 bytes pending, {dropped} dropped; \
+         at most {} lines in flight; {st:?}",
+        st.max_in_flight
+    );
+    assert_eq!(dropped, 0, "the printer's receive buffer overflowed");
+    assert!(high <= 127, "{high}");
+    assert!(st.throttled_ticks > 0, "the printer fell behind: {st:?}");
+    assert_eq!(st.resends, 0, "{st:?}");
+    assert!(g.fault().is_none(), "{:?}", g.fault());
+}
+
+#[test]
+fn without_the_emergency_parser_the_stop_waits_behind_one_line_at_most() {
+    // A firmware built without EMERGENCY_PARSER (its M115 says
+    // Cap:EMERGENCY_PARSER:0): M410 waits its turn in the receive buffer.
+    // A two-move planner and a 5 % feed override keep lines waiting there.
+    let vp = VirtualPrinter::start(&[
+        ("capabilities", r#"{"EMERGENCY_PARSER": false}"#),
+        ("commandBuffer", "2"),
+    ]);
+    let mut c = config(&vp, 5);
+    c.window = 3;
+    let mut g = GcodeGantry::connect(c).expect("connect");
+    let e = g
+        .send_gcode("G4 P100")
+        .expect_err("G4 waits for the planner");
+    assert!(e.to_string().contains("emergency parser"), "{e}");
+    drive(&mut g, 1.5, |_| Vector3::new(0.05, 0.0, 0.0));
+    let before_stop = g.stats();
+    g.stop().expect("stop");
+    assert_eq!(
+        g.wait_stopped(Duration::from_secs(3)),
+        Some(StopOutcome::QuickStopAnswered)
+    );
+    let behind = vp.notes("stop-behind");
+    eprintln!(
+        "no emergency parser: the stop found {behind:?} lines ahead of it in the receive \
+         buffer; {before_stop:?}"
+    );
+    // One line at a time while moving, so the stop has at most one ahead.
+    assert_eq!(before_stop.max_in_flight_running, 1, "{before_stop:?}");
+    // And the position is still polled (a poll that found no room goes
+    // before the next move).
+    assert!(before_stop.reports >= 5, "{before_stop:?}");
+    assert!(before_stop.throttled_ticks > 0, "{before_stop:?}");
+    assert_eq!(behind.len(), 1, "one M410 reached the printer");
+    assert!(behind[0] <= 1, "{behind:?}");
+    assert_eq!(g.emergency_parser(), Some(false));
+    assert!(g.fault().is_none(), "{:?}", g.fault());
+}
+
+#[test]
+fn with_the_emergency_parser_the_configured_window_is_used() {
+    let vp = VirtualPrinter::start(&[("commandBuffer", "2")]);
+    let mut c = config(&vp, 5);
+    c.window = 3;
+    let mut g = GcodeGantry::connect(c).expect("connect");
+    assert_eq!(g.emergency_parser(), Some(true));
+    g.send_gcode("G4 P10")
+        .expect("G4 with the emergency parser");
+    drive(&mut g, 1.0, |_| Vector3::new(0.05, 0.0, 0.0));
+    assert_eq!(g.stats().max_in_flight, 3, "{:?}", g.stats());
+    assert!(g.fault().is_none(), "{:?}", g.fault());
+}

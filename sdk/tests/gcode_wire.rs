@@ -26,7 +26,9 @@ fn connect(config: GcodeConfig, report: &[u8]) -> (GcodeGantry, Firmware, PtyPai
     fw.ok();
     assert_eq!(fw.expect_line(), framed(1, "G91"));
     fw.ok();
-    assert_eq!(fw.expect_line(), framed(2, "M114"));
+    assert_eq!(fw.expect_line(), framed(2, "M115"));
+    fw.send(b"FIRMWARE_NAME:Marlin 2.1.2\nCap:EMERGENCY_PARSER:1\nok\n");
+    assert_eq!(fw.expect_line(), framed(3, "M114"));
     fw.send(report);
     let gantry = handle.join().expect("connect thread").expect("connect");
     (gantry, fw, pair)
@@ -69,14 +71,14 @@ fn lines_checksums_axis_mapping_and_feed_are_exact() {
     // 10 mm/s along base x, 4 mm/s along base y, 50 ms cadence: +0.5 mm on X,
     // -0.2 mm on Y; F = 0.5385 mm / 0.05 s * 60 = 646 mm/min.
     velocity(&mut g, [0.01, 0.004, 0.0]);
-    for n in 3..6 {
+    for n in 4..7 {
         assert_eq!(fw.expect_line(), framed(n, "G1 X0.500 Y-0.200 F646"));
         fw.ok();
     }
     velocity(&mut g, [0.0, 0.0, -0.002]);
     // Residuals: 0.1 mm per tick on Z.
     let next = fw.expect_line();
-    assert_eq!(next, framed(6, "G1 Z-0.100 F120"));
+    assert_eq!(next, framed(7, "G1 Z-0.100 F120"));
     fw.ok();
     velocity(&mut g, [0.0; 3]);
     std::thread::sleep(Duration::from_millis(100));
@@ -92,13 +94,13 @@ fn the_soft_limit_clamps_the_move_at_the_wall_and_sends_no_more() {
     let report = b"X:209.80 Y:100.00 Z:50.00 E:0.00 Count X:0 Y:0 Z:0\nok\n";
     let (mut g, mut fw, _pair) = connect(quiet(""), report);
     velocity(&mut g, [0.01, 0.0, 0.0]);
-    assert_eq!(fw.expect_line(), framed(3, "G1 X0.200 F600"));
+    assert_eq!(fw.expect_line(), framed(4, "G1 X0.200 F600"));
     fw.ok();
     // Pressing on the wall: nothing more is sent.
     assert_eq!(fw.line(Duration::from_millis(400)), None);
     // Away from it is allowed again.
     velocity(&mut g, [-0.01, 0.0, 0.0]);
-    assert_eq!(fw.expect_line(), framed(4, "G1 X-0.500 F600"));
+    assert_eq!(fw.expect_line(), framed(5, "G1 X-0.500 F600"));
     fw.ok();
     velocity(&mut g, [0.0; 3]);
     assert!(g.stats().clamped_moves >= 1);
@@ -111,16 +113,16 @@ fn noise_partial_and_overlong_lines_are_dropped_and_lose_no_ok() {
     c.window = 1; // the next line comes only if the last ok was counted
     let (mut g, mut fw, _pair) = connect(c, REPORT_100);
     velocity(&mut g, [0.01, 0.0, 0.0]);
-    assert_eq!(fw.expect_line(), framed(3, "G1 X0.500 F600"));
+    assert_eq!(fw.expect_line(), framed(4, "G1 X0.500 F600"));
     fw.send(b"\x00\xff\xfe\x80garbage\x1b[0m\n");
     fw.send(b"o");
     std::thread::sleep(Duration::from_millis(60));
     fw.send(b"k\r\n");
-    assert_eq!(fw.expect_line(), framed(4, "G1 X0.500 F600"));
+    assert_eq!(fw.expect_line(), framed(5, "G1 X0.500 F600"));
     let long = vec![b'x'; 1000];
     fw.send(&long);
     fw.send(b"\nwait\necho:SD card ok\n// action:notification\nok\n");
-    assert_eq!(fw.expect_line(), framed(5, "G1 X0.500 F600"));
+    assert_eq!(fw.expect_line(), framed(6, "G1 X0.500 F600"));
     fw.ok();
     velocity(&mut g, [0.0; 3]);
     let s = g.stats();
@@ -139,24 +141,24 @@ fn a_resend_request_rewinds_to_the_line_and_swallows_the_repeats() {
     let sent: Vec<String> = (0..3).map(|_| fw.expect_line()).collect();
     assert_eq!(
         sent,
-        (3..6)
+        (4..7)
             .map(|n| framed(n, "G1 X0.500 F600"))
             .collect::<Vec<_>>()
     );
     // The window is full: nothing more until an answer.
     assert_eq!(fw.line(Duration::from_millis(200)), None);
     assert!(g.stats().throttled_ticks >= 2);
-    // Line 3 arrived corrupted; 4 and 5 are then out of sequence.
-    fw.send(b"Error:checksum mismatch, Last Line: 2\nResend: 3\nok\n");
+    // Line 4 arrived corrupted; 5 and 6 are then out of sequence.
+    fw.send(b"Error:checksum mismatch, Last Line: 2\nResend: 4\nok\n");
     for _ in 0..2 {
-        fw.send(b"Error:Line Number is not Last Line Number+1, Last Line: 2\nResend: 3\nok\n");
+        fw.send(b"Error:Line Number is not Last Line Number+1, Last Line: 2\nResend: 4\nok\n");
     }
     let again: Vec<String> = (0..3).map(|_| fw.expect_line()).collect();
-    assert_eq!(again, sent, "lines 3..=5 resent as they were");
+    assert_eq!(again, sent, "lines 4..=6 resent as they were");
     for _ in 0..3 {
         fw.ok();
     }
-    assert_eq!(fw.expect_line(), framed(6, "G1 X0.500 F600"));
+    assert_eq!(fw.expect_line(), framed(7, "G1 X0.500 F600"));
     fw.ok();
     velocity(&mut g, [0.0; 3]);
     let s = g.stats();
@@ -179,9 +181,9 @@ fn a_resend_request_rewinds_to_the_line_and_swallows_the_repeats() {
 fn a_resend_of_a_line_no_longer_kept_is_a_protocol_fault_and_stops() {
     let (mut g, mut fw, _pair) = connect(quiet(""), REPORT_100);
     velocity(&mut g, [0.01, 0.0, 0.0]);
-    assert_eq!(fw.expect_line(), framed(3, "G1 X0.500 F600"));
+    assert_eq!(fw.expect_line(), framed(4, "G1 X0.500 F600"));
     fw.send(b"Resend: 999\nok\n");
-    assert_eq!(fw.expect_line(), framed(4, "M410"));
+    assert_eq!(fw.expect_line(), framed(5, "M410"));
     fw.ok();
     assert_eq!(
         g.wait_stopped(Duration::from_secs(1)),
@@ -201,10 +203,10 @@ fn a_resend_of_a_line_no_longer_kept_is_a_protocol_fault_and_stops() {
 fn a_firmware_error_sends_m410_then_m112_when_m410_goes_unanswered() {
     let (mut g, mut fw, _pair) = connect(quiet(""), REPORT_100);
     velocity(&mut g, [0.01, 0.0, 0.0]);
-    assert_eq!(fw.expect_line(), framed(3, "G1 X0.500 F600"));
+    assert_eq!(fw.expect_line(), framed(4, "G1 X0.500 F600"));
     fw.send(b"Error:Thermal Runaway, system stopped! Heater_ID: bed\n");
     let t = Instant::now();
-    assert_eq!(fw.expect_line(), framed(4, "M410"));
+    assert_eq!(fw.expect_line(), framed(5, "M410"));
     assert_eq!(fw.expect_line(), "M112");
     let waited = t.elapsed();
     assert!(
@@ -221,9 +223,9 @@ fn a_firmware_error_sends_m410_then_m112_when_m410_goes_unanswered() {
 fn start_mid_run_is_a_firmware_reset_fault() {
     let (mut g, mut fw, _pair) = connect(quiet(""), REPORT_100);
     velocity(&mut g, [0.01, 0.0, 0.0]);
-    assert_eq!(fw.expect_line(), framed(3, "G1 X0.500 F600"));
+    assert_eq!(fw.expect_line(), framed(4, "G1 X0.500 F600"));
     fw.send(b"ok\nstart\n");
-    assert_eq!(fw.expect_line(), framed(4, "M410"));
+    assert_eq!(fw.expect_line(), framed(5, "M410"));
     fw.ok();
     assert_eq!(
         g.wait_stopped(Duration::from_secs(1)),
@@ -241,7 +243,7 @@ fn busy_keeps_the_wait_going_and_silence_times_out() {
     c.ack_timeout = Duration::from_millis(300);
     let (mut g, mut fw, _pair) = connect(c, REPORT_100);
     velocity(&mut g, [0.01, 0.0, 0.0]);
-    assert_eq!(fw.expect_line(), framed(3, "G1 X0.500 F600"));
+    assert_eq!(fw.expect_line(), framed(4, "G1 X0.500 F600"));
     // 1 s of busy, three times the acknowledgement timeout.
     for _ in 0..10 {
         fw.send(b"echo:busy: processing\n");
@@ -249,10 +251,10 @@ fn busy_keeps_the_wait_going_and_silence_times_out() {
     }
     assert!(g.fault().is_none(), "busy must extend the wait");
     fw.ok();
-    assert_eq!(fw.expect_line(), framed(4, "G1 X0.500 F600"));
+    assert_eq!(fw.expect_line(), framed(5, "G1 X0.500 F600"));
     // Now nothing at all: the timeout, then the stop.
     let t = Instant::now();
-    assert_eq!(fw.expect_line(), framed(5, "M410"));
+    assert_eq!(fw.expect_line(), framed(6, "M410"));
     assert!(
         t.elapsed() >= Duration::from_millis(250),
         "{:?}",
@@ -265,7 +267,7 @@ fn busy_keeps_the_wait_going_and_silence_times_out() {
     );
     let e = g.fault().expect("timed out");
     assert_eq!(embodiment_fault(&e), EmbodimentFault::Timeout, "{e}");
-    assert!(e.to_string().contains("line 4"), "{e}");
+    assert!(e.to_string().contains("line 5"), "{e}");
     assert!(g.stats().busy >= 10);
 }
 
@@ -273,14 +275,14 @@ fn busy_keeps_the_wait_going_and_silence_times_out() {
 fn a_stop_sends_m410_and_takes_up_the_position_again() {
     let (mut g, mut fw, _pair) = connect(quiet(""), REPORT_100);
     velocity(&mut g, [0.01, 0.0, 0.0]);
-    assert_eq!(fw.expect_line(), framed(3, "G1 X0.500 F600"));
+    assert_eq!(fw.expect_line(), framed(4, "G1 X0.500 F600"));
     fw.ok();
     g.stop().expect("stop");
-    assert_eq!(fw.expect_line(), framed(4, "M410"));
+    assert_eq!(fw.expect_line(), framed(5, "M410"));
     fw.ok();
-    assert_eq!(fw.expect_line(), framed(5, "M400"));
+    assert_eq!(fw.expect_line(), framed(6, "M400"));
     fw.ok();
-    assert_eq!(fw.expect_line(), framed(6, "M114"));
+    assert_eq!(fw.expect_line(), framed(7, "M114"));
     // The quick stop left the carriage at 100.3 (of the 100.5 commanded).
     fw.send(b"X:100.30 Y:100.00 Z:50.00 E:0.00 Count X:0 Y:0 Z:0\nok\n");
     assert_eq!(
@@ -291,7 +293,7 @@ fn a_stop_sends_m410_and_takes_up_the_position_again() {
     assert!((g.commanded_position()[0] - 0.1003).abs() < 1e-12);
     // And it moves again from there.
     velocity(&mut g, [0.01, 0.0, 0.0]);
-    assert_eq!(fw.expect_line(), framed(7, "G1 X0.500 F600"));
+    assert_eq!(fw.expect_line(), framed(8, "G1 X0.500 F600"));
     fw.ok();
     velocity(&mut g, [0.0; 3]);
     assert!(g.fault().is_none());
@@ -301,7 +303,7 @@ fn a_stop_sends_m410_and_takes_up_the_position_again() {
 fn a_pulled_cable_is_a_connection_fault_and_nothing_hangs() {
     let (mut g, mut fw, pair) = connect(quiet(""), REPORT_100);
     velocity(&mut g, [0.01, 0.0, 0.0]);
-    assert_eq!(fw.expect_line(), framed(3, "G1 X0.500 F600"));
+    assert_eq!(fw.expect_line(), framed(4, "G1 X0.500 F600"));
     fw.ok();
     drop(fw);
     drop(pair); // kills socat: both ptys go away

@@ -78,8 +78,15 @@ pub struct VirtualPrinter {
 static PEER: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 impl VirtualPrinter {
-    /// Starts the peer with these plugin settings (`key`, JSON value).
+    /// Starts the peer with these plugin settings (`key`, JSON value) and
+    /// Marlin's default receive buffer, 128 bytes.
     pub fn start(settings: &[(&str, &str)]) -> Self {
+        Self::start_with_rx_buffer(settings, 128)
+    }
+
+    /// Starts the peer with these plugin settings and a receive buffer of
+    /// `rx_buffer` bytes (it holds one less, as Marlin's ring does).
+    pub fn start_with_rx_buffer(settings: &[(&str, &str)], rx_buffer: usize) -> Self {
         let one_at_a_time = PEER.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
         let dir = std::env::temp_dir().join(format!(
             "tactile-vp-{}-{}",
@@ -94,7 +101,9 @@ impl VirtualPrinter {
         let mut cmd = Command::new(venv_python());
         cmd.arg(repo().join("tests/peers/virtual_printer_pty.py"))
             .arg("--log")
-            .arg(&log);
+            .arg(&log)
+            .arg("--rx-buffer")
+            .arg(rx_buffer.to_string());
         // Quiet by default: no idle "wait" lines, and none of the errors
         // it scripts at lines 100-115, unless a test asks.
         let mut all = vec![("sendWait", "false"), ("simulated_errors", "[]")];
@@ -140,6 +149,27 @@ impl VirtualPrinter {
             .filter(|l| !l.starts_with('#'))
             .map(str::to_string)
             .collect()
+    }
+
+    /// The numbers the peer noted as `# <what> K` lines, in order
+    /// (`rx-high`, `rx-dropped`, `stop-behind`).
+    pub fn notes(&self, what: &str) -> Vec<u64> {
+        let prefix = format!("# {what} ");
+        std::fs::read_to_string(&self.log)
+            .unwrap_or_default()
+            .lines()
+            .filter_map(|l| l.strip_prefix(&prefix)?.trim().parse().ok())
+            .collect()
+    }
+
+    /// The most bytes that were pending in the peer's receive buffer.
+    pub fn rx_high_water(&self) -> u64 {
+        self.notes("rx-high").into_iter().max().unwrap_or(0)
+    }
+
+    /// Bytes the peer's receive buffer dropped because it was full.
+    pub fn rx_dropped(&self) -> u64 {
+        self.notes("rx-dropped").into_iter().max().unwrap_or(0)
     }
 
     /// The received lines once `done` holds for them (the peer logs what

@@ -4,11 +4,19 @@ use std::time::Duration;
 
 use nalgebra::Rotation3;
 
+use super::allow::{self, Source};
 use crate::embodiment::{Limits, RobotDescription, WorkspaceBox};
 use crate::error::{Error, Result};
 
 /// Longest line [`super::GcodeGantry::send_gcode`] accepts, bytes.
 pub const MAX_USER_LINE: usize = 96;
+
+/// Marlin's default receive buffer (`RX_BUFFER_SIZE`), bytes.
+pub const MARLIN_RX_BUFFER: usize = 128;
+
+/// Smallest receive buffer the adapter works with, bytes: a move, the
+/// room kept for the stop, and Marlin's one byte that its ring never uses.
+pub const MIN_RX_BUFFER: usize = 96;
 
 /// The firmware family on the other end.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -93,8 +101,17 @@ pub struct GcodeConfig {
     pub tool_to_base: Rotation3<f64>,
     /// One move per this period (20–50 ms).
     pub cadence: Duration,
-    /// Lines that may be unanswered at once (1–8; 2–4 is sensible).
+    /// Lines that may be unanswered at once (1–8; 2–4 is sensible). The
+    /// bytes of those lines are bounded by `rx_buffer` too, and a firmware
+    /// without the emergency parser gets one line at a time (see the
+    /// [module docs](super#safety)).
     pub window: usize,
+    /// The firmware's receive buffer, bytes: Marlin's `RX_BUFFER_SIZE`
+    /// (128 unless the firmware was built otherwise; at least
+    /// [`MIN_RX_BUFFER`]). Unanswered lines never hold more than it keeps
+    /// (one byte less, as Marlin's ring does), room for the stop included,
+    /// so no byte is dropped and the stop always gets in.
+    pub rx_buffer: usize,
     /// An `M114` every this many ticks (when the window has room).
     pub poll_every: u32,
     /// Longest wait for an answer (any `ok`, `busy:` or resend).
@@ -105,8 +122,14 @@ pub struct GcodeConfig {
     pub stop_timeout: Duration,
     /// No `command` for this long: hold still.
     pub command_timeout: Duration,
-    /// Lines sent once after `G91` (for example `M220 S100`, `G92 ...`).
+    /// Lines sent once after `G91` and `M115`, before the starting position
+    /// is read (for example `M220 S100`, `G92 X110 Y110 Z100`, `G28`): the
+    /// allow-list of [`super::allow`] for [`super::allow::Source::Startup`].
     pub init_commands: Vec<String>,
+    /// Bring-up only (`tactile gantry --jog`): accept a starting position
+    /// outside the workspace; moves from outside may then only approach
+    /// the box. Off (the default), `connect` refuses such a start.
+    pub allow_start_outside: bool,
 }
 
 impl GcodeConfig {
@@ -139,12 +162,14 @@ impl GcodeConfig {
             tool_to_base: robot.tool_to_base,
             cadence: Duration::from_millis(50),
             window: 3,
+            rx_buffer: MARLIN_RX_BUFFER,
             poll_every: 2,
             ack_timeout: Duration::from_secs(2),
             connect_timeout: Duration::from_secs(10),
             stop_timeout: Duration::from_millis(500),
             command_timeout: Duration::from_millis(250),
             init_commands: Vec::new(),
+            allow_start_outside: false,
         }
     }
 
@@ -186,6 +211,15 @@ impl GcodeConfig {
                 format!("{} lines (need 1..=8)", self.window),
             ));
         }
+        if self.rx_buffer < MIN_RX_BUFFER {
+            return Err(Error::invalid(
+                "rx_buffer",
+                format!(
+                    "{} bytes (need >= {MIN_RX_BUFFER}; Marlin's RX_BUFFER_SIZE is {MARLIN_RX_BUFFER} by default)",
+                    self.rx_buffer
+                ),
+            ));
+        }
         if self.poll_every == 0 {
             return Err(Error::invalid("poll_every", "0 ticks (need >= 1)"));
         }
@@ -203,31 +237,16 @@ impl GcodeConfig {
             }
         }
         for line in &self.init_commands {
-            check_user_line(line)?;
+            allow::check(line, Source::Startup)?;
         }
         Ok(())
     }
 }
 
-/// Checks a user G-code line: 1 to [`MAX_USER_LINE`] printable ASCII
-/// characters, no `*` (it would end the line before its checksum) or `;` (a
-/// comment would swallow the checksum).
+/// Checks a user G-code line against the allow-list of
+/// [`super::GcodeGantry::send_gcode`] ([`super::allow`]).
 pub fn check_user_line(line: &str) -> Result<()> {
-    let ok = !line.is_empty()
-        && line.len() <= MAX_USER_LINE
-        && line
-            .bytes()
-            .all(|b| (0x20..0x7f).contains(&b) && b != b'*' && b != b';');
-    if ok {
-        Ok(())
-    } else {
-        Err(Error::invalid(
-            "G-code line",
-            format!(
-                "{line:?}: 1 to {MAX_USER_LINE} printable ASCII characters, without '*' or ';'"
-            ),
-        ))
-    }
+    allow::check(line, Source::User).map(|_| ())
 }
 
 /// A 220 mm bed printer, as the unit tests drive it.
@@ -263,5 +282,16 @@ mod tests {
         let mut c = GcodeConfig::marlin("/dev/null", &test_printer());
         c.init_commands.push("G1 X1*3".into());
         assert!(c.validate().is_err());
+        // Start-up lines pass their allow-list: G92 yes, G90 no.
+        let mut c = GcodeConfig::marlin("/dev/null", &test_printer());
+        c.init_commands = vec!["G92 X110 Y110 Z100".into(), "G28".into()];
+        c.validate().unwrap();
+        c.init_commands.push("G90".into());
+        let e = c.validate().unwrap_err().to_string();
+        assert!(e.contains("G90 is refused"), "{e}");
+        let mut c = GcodeConfig::marlin("/dev/null", &test_printer());
+        c.rx_buffer = 64;
+        let e = c.validate().unwrap_err().to_string();
+        assert!(e.contains("rx_buffer") && e.contains("96"), "{e}");
     }
 }

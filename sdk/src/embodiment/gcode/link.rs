@@ -34,8 +34,9 @@ use std::time::Duration;
 
 use nalgebra::Vector3;
 
-use super::config::{GcodeConfig, Units, check_user_line};
-use super::wire::{self, LineReader, Piece, Reply, Report};
+use super::allow::{self, Allowed, Source};
+use super::config::{GcodeConfig, Units};
+use super::wire::{self, Capability, LineReader, Piece, Reply, Report};
 use crate::error::{EmbodimentFault, Error, Result};
 
 /// How many sent lines are kept for resends.
@@ -95,6 +96,13 @@ pub struct GcodeStats {
     pub overlong_lines: u64,
     /// Most lines unanswered at once.
     pub max_in_flight: u64,
+    /// Most lines unanswered at once while running, the stop's `M410`
+    /// included (the start-up may use the configured window before the
+    /// firmware's `M115` has said whether it has the emergency parser).
+    pub max_in_flight_running: u64,
+    /// Most bytes unanswered at once (the firmware's receive buffer bounds
+    /// them, see [`GcodeConfig::rx_buffer`]).
+    pub max_bytes_in_flight: u64,
     /// Ticks that sent no move because the window was full.
     pub throttled_ticks: u64,
     /// Ticks lost because the I/O thread woke more than a cadence late
@@ -132,7 +140,7 @@ pub enum LineKind {
     FinalPoll,
     /// `M410`.
     QuickStop,
-    /// Anything else (`G91`, `M400`, start-up and user lines).
+    /// Anything else (`G91`, `M115`, `M400`, start-up and user lines).
     Other,
 }
 
@@ -148,8 +156,8 @@ pub enum Phase {
     /// `M110 N0` sent; waiting for its `ok` (retried every
     /// [`HANDSHAKE_RETRY`], for at most `connect_timeout`).
     Handshake,
-    /// `G91`, the start-up lines and the first `M114` queued; waiting for
-    /// the starting position.
+    /// `G91`, `M115`, the start-up lines and the first `M114` queued;
+    /// waiting for the starting position (checked against the workspace).
     Starting,
     /// Streaming moves.
     Running,
@@ -167,6 +175,8 @@ pub enum Phase {
 struct InFlight {
     line: u64,
     kind: LineKind,
+    /// Its length on the wire.
+    bytes: usize,
 }
 
 /// A sent line kept for resends (a ring slot).
@@ -194,6 +204,15 @@ pub struct Link {
     reader: LineReader,
     next_line: u64,
     in_flight: VecDeque<InFlight>,
+    /// The bytes of the lines in flight.
+    in_flight_bytes: usize,
+    /// A move is formatted here first, to know its length before it is
+    /// sent (no allocation: it has a ring slot's room).
+    scratch: String,
+    /// What `M115` said of the emergency parser (`None`: nothing yet).
+    emergency_parser: Option<bool>,
+    /// The starting position was outside the workspace.
+    start_refused: bool,
     /// Slot `line % RING_LINES` holds the newest line of that residue.
     ring: Vec<Sent>,
     /// Lines to send before anything else (start-up, jogs, user lines),
@@ -204,6 +223,9 @@ pub struct Link {
     swallow_resends: usize,
     swallow_line: u64,
     poll_outstanding: bool,
+    /// A periodic poll was due and found no room: it goes before the next
+    /// move (with a window of one, moves would starve the polls).
+    poll_overdue: bool,
     phase: Phase,
     phase_since: u64,
     /// The last answer, or the send of a line when none was in flight.
@@ -264,8 +286,13 @@ impl Link {
             let a = (config.workspace.min[i] - config.origin_m[i]) * s * 1e6;
             let b = (config.workspace.max[i] - config.origin_m[i]) * s * 1e6;
             // Inward rounding: the box in whole micrometres never exceeds
-            // the workspace.
-            box_um[m.axis.index()] = (a.min(b).ceil() as i64, a.max(b).floor() as i64);
+            // the workspace (by more than the femtometres of float noise
+            // forgiven here, so 0.1 - 0.075 m is 25 000 µm, not 25 001).
+            const NOISE_UM: f64 = 1e-6;
+            box_um[m.axis.index()] = (
+                (a.min(b) - NOISE_UM).ceil() as i64,
+                (a.max(b) + NOISE_UM).floor() as i64,
+            );
         }
         let ring = (0..RING_LINES)
             .map(|_| Sent {
@@ -287,12 +314,17 @@ impl Link {
             reader: LineReader::new(),
             next_line: 0,
             in_flight: VecDeque::with_capacity(QUEUE_CAPACITY),
+            in_flight_bytes: 0,
+            scratch: String::with_capacity(SLOT_CAPACITY),
+            emergency_parser: None,
+            start_refused: false,
             ring,
             backlog: VecDeque::with_capacity(QUEUE_CAPACITY),
             resend_from: None,
             swallow_resends: 0,
             swallow_line: 0,
             poll_outstanding: false,
+            poll_overdue: false,
             phase: Phase::Handshake,
             phase_since: now,
             last_progress: now,
@@ -391,20 +423,40 @@ impl Link {
     }
 
     /// Queues a user line (see [`super::GcodeGantry::send_gcode`]), sent
-    /// numbered when the window has room.
+    /// numbered when the window has room. The line passes the allow-list
+    /// ([`super::allow`]); a move is clamped by the soft limits (its feed
+    /// capped at the speed limit) and booked like the adapter's own.
     ///
-    /// Errors: the line is not a valid user line, or
-    /// [`Link::wants_gcode`] is false ([`crate::ErrorKind::InvalidArgument`]).
+    /// Errors ([`crate::ErrorKind::InvalidArgument`]): the line is refused
+    /// by the allow-list (the message names the word and why); it waits
+    /// for the planned moves (`G4`, `M400`) and the firmware has no
+    /// emergency parser; it is too long for the firmware's receive buffer;
+    /// or [`Link::wants_gcode`] is false.
     pub fn queue_gcode(&mut self, line: impl Into<Cow<'static, str>>) -> Result<()> {
         let line = line.into();
-        check_user_line(&line)?;
+        let allowed = check_sendable(&self.config, self.next_line, self.emergency_parser, &line)?;
         if !self.wants_gcode() {
             return Err(Error::invalid(
                 "G-code line",
                 format!("{line:?}: the link takes no line now ({:?})", self.phase),
             ));
         }
-        self.backlog.push_back((LineKind::Other, line));
+        match allowed {
+            Allowed::Move { um, feed_mm_min } => {
+                let feed = feed_mm_min
+                    .min(self.config.limits.max_speed * 60e3)
+                    .max(1.0);
+                // Waits in the backlog like a jog's move.
+                self.queue_move(um, feed, true, 0);
+            }
+            Allowed::PositionQuery => {
+                self.backlog
+                    .push_back((LineKind::Poll, Cow::Borrowed(wire::POSITION)));
+            }
+            Allowed::Line { text, .. } => {
+                self.backlog.push_back((LineKind::Other, Cow::Owned(text)));
+            }
+        }
         Ok(())
     }
 
@@ -470,6 +522,7 @@ impl Link {
                     // A board that resets when its port opens missed it.
                     self.handshake_sent = now;
                     self.in_flight.clear();
+                    self.in_flight_bytes = 0;
                     self.send_handshake(now);
                 }
             }
@@ -665,6 +718,36 @@ impl Link {
         self.in_flight.len()
     }
 
+    /// Bytes of the lines unanswered now.
+    pub fn bytes_in_flight(&self) -> usize {
+        self.in_flight_bytes
+    }
+
+    /// What the firmware's `M115` said of its emergency parser: `Some(true)`
+    /// (`Cap:EMERGENCY_PARSER:1`), `Some(false)` (`:0`), `None` (no such
+    /// line, or not answered yet). Anything but `Some(true)` is treated as
+    /// absent once running: one line in flight at a time, no `G4`/`M400`
+    /// from the user (see the [module docs](super#safety)).
+    pub fn emergency_parser(&self) -> Option<bool> {
+        self.emergency_parser
+    }
+
+    /// Lines that may be unanswered at once now: the configured window,
+    /// or 1 while running without the emergency parser.
+    pub fn window(&self) -> usize {
+        if matches!(self.phase, Phase::Handshake | Phase::Starting) || self.has_emergency_parser() {
+            self.config.window
+        } else {
+            1
+        }
+    }
+
+    /// Whether the link ended because the starting position was outside
+    /// the workspace (the fault's reason says where).
+    pub fn start_refused(&self) -> bool {
+        self.start_refused
+    }
+
     /// The number the next new line gets.
     pub fn next_line(&self) -> u64 {
         self.next_line
@@ -748,14 +831,30 @@ impl Link {
 
     /// Frames kept line `line` into the output and books it in flight.
     fn transmit(&mut self, line: u64, kind: LineKind, now: u64, resend: bool) {
+        let before = self.out.len();
         wire::frame(&mut self.out, line, &self.ring[slot(line)].text);
+        let bytes = self.out.len() - before;
         self.out_first_line.get_or_insert(line);
         self.stats.lines_sent += 1;
         if self.in_flight.is_empty() {
             self.last_progress = now;
         }
-        self.in_flight.push_back(InFlight { line, kind });
+        self.in_flight.push_back(InFlight { line, kind, bytes });
+        self.in_flight_bytes += bytes;
         self.stats.max_in_flight = self.stats.max_in_flight.max(self.in_flight.len() as u64);
+        if matches!(
+            self.phase,
+            Phase::Running | Phase::Stopping | Phase::Resyncing
+        ) {
+            self.stats.max_in_flight_running = self
+                .stats
+                .max_in_flight_running
+                .max(self.in_flight.len() as u64);
+        }
+        self.stats.max_bytes_in_flight = self
+            .stats
+            .max_bytes_in_flight
+            .max(self.in_flight_bytes as u64);
         if resend {
             self.stats.lines_resent += 1;
         }
@@ -766,8 +865,35 @@ impl Link {
         self.changed = true;
     }
 
+    fn has_emergency_parser(&self) -> bool {
+        self.emergency_parser == Some(true)
+    }
+
+    fn rx_budget(&self) -> usize {
+        rx_budget(&self.config)
+    }
+
+    fn stop_reserve(&self) -> usize {
+        stop_reserve(self.next_line)
+    }
+
+    /// Whether a line of `bytes` may be sent now: a line of the window is
+    /// free, and the firmware's receive buffer holds it and the stop. With
+    /// nothing in flight any line that fits the buffer goes (a user line
+    /// was checked to leave the stop its room when it was queued).
+    fn fits(&self, bytes: usize) -> bool {
+        if self.in_flight.len() >= self.window() {
+            return false;
+        }
+        if self.in_flight.is_empty() {
+            return bytes <= self.rx_budget();
+        }
+        self.in_flight_bytes + bytes + self.stop_reserve() <= self.rx_budget()
+    }
+
+    /// Whether a line of the window is free (its bytes not yet known).
     fn room(&self) -> bool {
-        self.in_flight.len() < self.config.window
+        self.in_flight.len() < self.window()
     }
 
     /// Sends what waits (resent lines first, then queued lines), window
@@ -775,11 +901,29 @@ impl Link {
     fn drain_backlog(&mut self, now: u64) {
         while self.room() && self.phase != Phase::Done {
             if let Some(from) = self.resend_from {
-                self.resend_from = (from + 1 < self.next_line).then_some(from + 1);
-                if let Some(kind) = self.kept(from).map(|s| s.kind) {
-                    self.transmit(from, kind, now, true);
+                let Some((kind, len)) = self
+                    .kept(from)
+                    .map(|s| (s.kind, wire::framed_len(from, &s.text)))
+                else {
+                    self.resend_from = (from + 1 < self.next_line).then_some(from + 1);
+                    continue;
+                };
+                if !self.fits(len) {
+                    break;
                 }
+                self.resend_from = (from + 1 < self.next_line).then_some(from + 1);
+                self.transmit(from, kind, now, true);
                 continue;
+            }
+            let Some(len) = self
+                .backlog
+                .front()
+                .map(|(_, text)| wire::framed_len(self.next_line, text))
+            else {
+                break;
+            };
+            if !self.fits(len) {
+                break;
             }
             let Some((kind, text)) = self.backlog.pop_front() else {
                 break;
@@ -808,16 +952,8 @@ impl Link {
 
     /// Clamps a move of `um` (printer µm) to the soft limits, queues it
     /// (`jog`) or sends it, and books it.
-    fn queue_move(&mut self, mut um: [i64; 3], feed_mm_min: f64, jog: bool, now: u64) {
-        let mut clamped = false;
-        for ((d, &cur), &(lo, hi)) in um.iter_mut().zip(&self.commanded_um).zip(&self.box_um) {
-            // From outside the box a move may only approach it.
-            let target = (cur + *d).clamp(cur.min(lo), cur.max(hi));
-            if target != cur + *d {
-                clamped = true;
-            }
-            *d = target - cur;
-        }
+    fn queue_move(&mut self, um: [i64; 3], feed_mm_min: f64, jog: bool, now: u64) {
+        let (um, clamped) = self.clamp_move(um);
         if clamped {
             self.stats.clamped_moves += 1;
             self.residual_mm = [0.0; 3];
@@ -839,6 +975,22 @@ impl Link {
         self.stats.moves += 1;
     }
 
+    /// `um` (printer µm) shortened so the commanded position stays in the
+    /// box, and whether it was.
+    fn clamp_move(&self, mut um: [i64; 3]) -> ([i64; 3], bool) {
+        let mut clamped = false;
+        for ((d, &cur), &(lo, hi)) in um.iter_mut().zip(&self.commanded_um).zip(&self.box_um) {
+            // From outside the box (after a stop, or a bring-up start) a
+            // move may only approach it.
+            let target = cur.saturating_add(*d).clamp(cur.min(lo), cur.max(hi));
+            if target != cur.saturating_add(*d) {
+                clamped = true;
+            }
+            *d = target - cur;
+        }
+        (um, clamped)
+    }
+
     fn tick(&mut self, now: u64) {
         self.ticks += 1;
         self.changed = true;
@@ -853,33 +1005,47 @@ impl Link {
         if speed > self.config.limits.max_speed {
             v *= self.config.limits.max_speed / speed;
         }
+        let poll_len = wire::framed_len(self.next_line, wire::POSITION);
+        if self.poll_overdue && !self.poll_outstanding && self.fits(poll_len) {
+            self.poll_overdue = false;
+            self.send(LineKind::Poll, wire::POSITION, now);
+        }
         let moving = v.norm() > 0.0 && !self.jog_pending;
         if !moving {
             self.residual_mm = [0.0; 3];
         }
         if moving && self.resend_from.is_none() && self.backlog.is_empty() {
-            if self.room() {
-                let dt = self.config.cadence.as_secs_f64();
-                let d = self.to_printer(&(v * dt));
-                let mut um = [0i64; 3];
-                for a in 0..3 {
-                    // Sub-micrometre rests carry over to the next move.
-                    self.residual_mm[a] += d[a];
-                    um[a] = (self.residual_mm[a] * 1e3).round() as i64;
-                    self.residual_mm[a] -= um[a] as f64 * 1e-3;
-                }
-                let len_mm = (um.iter().map(|u| (*u as f64 * 1e-3).powi(2)).sum::<f64>()).sqrt();
-                let feed = len_mm / dt * 60.0;
+            let dt = self.config.cadence.as_secs_f64();
+            let d = self.to_printer(&(v * dt));
+            let mut um = [0i64; 3];
+            let mut residual = self.residual_mm;
+            for a in 0..3 {
+                // Sub-micrometre rests carry over to the next move.
+                residual[a] += d[a];
+                um[a] = (residual[a] * 1e3).round() as i64;
+                residual[a] -= um[a] as f64 * 1e-3;
+            }
+            let len_mm = (um.iter().map(|u| (*u as f64 * 1e-3).powi(2)).sum::<f64>()).sqrt();
+            let feed = len_mm / dt * 60.0;
+            // The move as it would go out, to know its length.
+            let (sent_um, _) = self.clamp_move(um);
+            self.scratch.clear();
+            wire::write_move(&mut self.scratch, sent_um, feed.round().max(1.0) as u64);
+            let len = wire::framed_len(self.next_line, &self.scratch);
+            if sent_um == [0; 3] || (self.room() && self.fits(len)) {
+                self.residual_mm = residual;
                 self.queue_move(um, feed, false, now);
             } else {
                 self.stats.throttled_ticks += 1;
             }
         }
-        if self.ticks % u64::from(self.config.poll_every) == 0
-            && !self.poll_outstanding
-            && self.room()
-        {
-            self.send(LineKind::Poll, wire::POSITION, now);
+        if self.ticks % u64::from(self.config.poll_every) == 0 && !self.poll_outstanding {
+            if self.fits(wire::framed_len(self.next_line, wire::POSITION)) {
+                self.poll_overdue = false;
+                self.send(LineKind::Poll, wire::POSITION, now);
+            } else {
+                self.poll_overdue = true;
+            }
         }
     }
 
@@ -987,6 +1153,7 @@ impl Link {
                     self.stats.unexpected_oks += 1;
                     return;
                 };
+                self.in_flight_bytes -= done.bytes;
                 self.acked(done, now);
                 match report {
                     Some(r) if done.kind.is_poll() => self.report(r, done, now),
@@ -1012,6 +1179,10 @@ impl Link {
                 self.stats.busy += 1;
             }
             Reply::LineError => self.stats.line_errors += 1,
+            Reply::Capability(Capability::EmergencyParser, on) => {
+                self.emergency_parser = Some(on);
+            }
+            Reply::Capability(Capability::Other, _) => self.stats.ignored_lines += 1,
             Reply::Error | Reply::Start => {
                 if self.phase == Phase::Handshake {
                     // Banners and errors of a board starting up.
@@ -1062,9 +1233,14 @@ impl Link {
             self.phase_since = now;
             self.backlog
                 .push_back((LineKind::Other, Cow::Borrowed(wire::RELATIVE)));
+            self.backlog
+                .push_back((LineKind::Other, Cow::Borrowed(wire::CAPABILITIES)));
             for l in &self.config.init_commands {
-                self.backlog
-                    .push_back((LineKind::Other, Cow::Owned(l.clone())));
+                // Checked by the configuration's validation; sent as
+                // re-written from its words.
+                if let Ok(Allowed::Line { text, .. }) = allow::check(l, Source::Startup) {
+                    self.backlog.push_back((LineKind::Other, Cow::Owned(text)));
+                }
             }
             self.backlog
                 .push_back((LineKind::FinalPoll, Cow::Borrowed(wire::POSITION)));
@@ -1095,6 +1271,15 @@ impl Link {
                     // The firmware's logical position is the commanded one.
                     self.commanded_um = r.mm.map(|v| (v * 1e3).round() as i64);
                     self.residual_mm = [0.0; 3];
+                    if self.phase == Phase::Starting && !self.config.allow_start_outside {
+                        if let Some(reason) = self.outside_workspace() {
+                            self.start_refused = true;
+                            self.position = Some(p);
+                            self.position_ns = now;
+                            self.raise(EmbodimentFault::Protocol, reason, now);
+                            return;
+                        }
+                    }
                     self.phase = Phase::Running;
                     self.running = true;
                 }
@@ -1109,6 +1294,39 @@ impl Link {
         self.position = Some(p);
         self.position_ns = now;
         self.changed = true;
+    }
+
+    /// Why the commanded position is outside the box, if it is: the first
+    /// printer axis out, its value and limits, and the base axis they are.
+    fn outside_workspace(&self) -> Option<String> {
+        let (a, &(lo, hi)) = self
+            .box_um
+            .iter()
+            .enumerate()
+            .find(|(a, (lo, hi))| !(*lo..=*hi).contains(&self.commanded_um[*a]))?;
+        let i = self.config.axes.iter().position(|m| m.axis.index() == a)?;
+        let letter = ['X', 'Y', 'Z'][a];
+        let base = ['x', 'y', 'z'][i];
+        let mm = |um: i64| {
+            let mut t = String::new();
+            wire::write_mm(&mut t, um);
+            t
+        };
+        let side = if self.commanded_um[a] < lo {
+            "below"
+        } else {
+            "above"
+        };
+        Some(format!(
+            "starting position: printer {letter} {} mm is {side} the workspace's \
+             {}..={} mm (base {base} {:.3}..={:.3} m); move the gantry into the workspace \
+             (or correct workspace, origin_m or axes) before connecting",
+            mm(self.commanded_um[a]),
+            mm(lo),
+            mm(hi),
+            self.config.workspace.min[i],
+            self.config.workspace.max[i],
+        ))
     }
 
     fn resend(&mut self, n: u64, now: u64) {
@@ -1155,6 +1373,66 @@ impl Link {
     }
 }
 
+/// Bytes the firmware's receive buffer holds: Marlin's ring keeps one of
+/// its `RX_BUFFER_SIZE` free.
+fn rx_budget(config: &GcodeConfig) -> usize {
+    config.rx_buffer - 1
+}
+
+/// Bytes kept free for the stop when the next line is `next_line`: `M410`
+/// numbered one digit longer (it may come a line later), the longest
+/// checksum, and the unnumbered `M112` that may follow it.
+fn stop_reserve(next_line: u64) -> usize {
+    let digits = wire::decimal_digits(next_line) + 1;
+    "N".len() + digits + " M410*255\n".len() + wire::EMERGENCY_STOP.len()
+}
+
+/// Checks a user line for a link whose next line is `next_line` and whose
+/// firmware reported `emergency_parser`: the allow-list, no `G4`/`M400`
+/// without the emergency parser, and room in the receive buffer for it
+/// and the stop (with two more digits of line number than now).
+///
+/// Errors ([`crate::ErrorKind::InvalidArgument`]), the message naming the
+/// word and why.
+pub fn check_sendable(
+    config: &GcodeConfig,
+    next_line: u64,
+    emergency_parser: Option<bool>,
+    line: &str,
+) -> Result<Allowed> {
+    let allowed = allow::check(line, Source::User)?;
+    if let Allowed::Line {
+        text,
+        waits_for_moves,
+    } = &allowed
+    {
+        if *waits_for_moves && emergency_parser != Some(true) {
+            return Err(Error::invalid(
+                "G-code line",
+                format!(
+                    "{line:?}: {text} is refused: it waits until every planned move has run, \
+                     and without the firmware's emergency parser a stop would wait behind it \
+                     as long"
+                ),
+            ));
+        }
+        let ahead = next_line.saturating_mul(100).saturating_add(99);
+        let len = wire::framed_len(ahead, text);
+        let reserve = stop_reserve(ahead);
+        if len + reserve > rx_budget(config) {
+            return Err(Error::invalid(
+                "G-code line",
+                format!(
+                    "{line:?}: {len} bytes framed; with {reserve} bytes kept for the stop it \
+                     does not fit the firmware's receive buffer of {} bytes",
+                    config.rx_buffer
+                ),
+            ));
+        }
+    }
+    Ok(allowed)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1188,7 +1466,7 @@ mod tests {
         link.poll(now);
         link.written();
         link.receive(
-            b"ok\nX:100.0 Y:100.0 Z:50.0 E:0 Count X:0 Y:0 Z:0\nok\n",
+            b"ok\nCap:EMERGENCY_PARSER:1\nok\nX:100.0 Y:100.0 Z:50.0 E:0 Count X:0 Y:0 Z:0\nok\n",
             now,
         );
         assert_eq!(link.phase(), Phase::Running);

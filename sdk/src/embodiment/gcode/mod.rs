@@ -11,7 +11,9 @@
 //! a motion at that velocity. `G91` (relative moves) is sent once at connect.
 //!
 //! Lag is bounded by flow control: the firmware answers `ok` to each line,
-//! and no more than `window` lines (2–4) are ever unanswered. A tick that
+//! and no more than `window` lines (2–4) are ever unanswered, holding no
+//! more bytes than the firmware's receive buffer keeps (`rx_buffer`, below).
+//! A tick that
 //! finds the window full sends nothing (it is counted in
 //! [`GcodeStats::throttled_ticks`]; ticks the thread wakes too late for are
 //! [`GcodeStats::late_ticks`]): the gantry falls behind a velocity it
@@ -24,8 +26,9 @@
 //! Every line is numbered and checksummed as Marlin expects:
 //! `N<n> <command>*<xor>`, the checksum being the XOR of every byte before
 //! the `*`. The handshake is `N0 M110 N0` (retried until answered, since a
-//! board may reset when its port opens), then `G91`, the configured
-//! start-up lines, and an `M114` for the starting position. Answers:
+//! board may reset when its port opens), then `G91`, `M115` (the
+//! firmware's capabilities), the configured start-up lines, and an `M114`
+//! for the starting position. Answers:
 //!
 //! - `ok` (optionally `ok X:.. Y:..` or `ok N<n> ...`): one line acknowledged.
 //! - `X:.. Y:.. Z:..` (and `Count X:..` in steps): a position report; it
@@ -40,6 +43,8 @@
 //!   follows) is counted; any other error (halted, thermal runaway, kill) is
 //!   a [`EmbodimentFault::Firmware`] fault.
 //! - `start`: the board reset itself mid-run; a firmware fault.
+//! - `Cap:EMERGENCY_PARSER:1` (or `:0`), among `M115`'s capability lines:
+//!   whether the firmware has Marlin's emergency parser (below).
 //! - `echo:`, `wait`, `//` comments, temperature reports, start-up banners:
 //!   ignored (counted). Bytes that are not printable ASCII, and lines longer
 //!   than the reader's buffer ([`MAX_LINE`]), are dropped up to the next
@@ -49,19 +54,59 @@
 //! # Safety
 //!
 //! Soft limits from the workspace box are enforced before a move is sent:
-//! each move is clamped so the commanded position stays inside the box
-//! (from outside, it may only approach it), and the commanded position is
-//! kept in whole micrometres, exactly what was sent. On [`Embodiment::stop`]
-//! and on any fault the thread stops sending motion and sends `M410` (quick
-//! stop); if `M410` is not answered within `stop_timeout` it sends `M112`
-//! (emergency stop, the board then needs a reset). Every wait has a timeout:
-//! an unanswered line (`ack_timeout`, extended by `busy:`), the handshake
-//! (`connect_timeout`), a controller that stopped commanding
-//! (`command_timeout`: the thread then holds still).
+//! each move is clamped so the commanded position stays inside the box,
+//! and the commanded position is kept in whole micrometres, exactly what
+//! was sent. `connect` refuses a starting position outside the box
+//! ([`crate::ErrorKind::InvalidArgument`], naming the printer axis, its
+//! value, the limits and the base axis), unless
+//! [`GcodeConfig::allow_start_outside`] is set for bring-up; from outside,
+//! a move may only approach the box.
+//!
+//! The limits hold only while the adapter alone decides the firmware's
+//! modes: [`GcodeGantry::send_gcode`] and the start-up lines pass an
+//! allow-list ([`allow`]) that lets through motion the adapter can bound
+//! and queries, and refuses everything modal or configuration-changing
+//! (`G90`, `G28`, `G92`, `M211`, ...), naming the word and why.
+//!
+//! The receive buffer: Marlin drops bytes that arrive while its receive
+//! buffer (`RX_BUFFER_SIZE`, 128 bytes unless built otherwise) is full, and
+//! a dropped byte may be the stop's. So the unanswered lines never hold
+//! more than [`GcodeConfig::rx_buffer`] − 1 bytes, and of those a reserve
+//! (about 20 bytes) is kept for the stop, `M410` and the `M112` that may
+//! follow it: the stop always gets in.
+//!
+//! The stop: on [`Embodiment::stop`] and on any fault the thread stops
+//! sending motion and sends `M410` (quick stop: the planned moves are
+//! dropped and the steppers halt at once); if `M410` is not answered
+//! within `stop_timeout` it sends `M112` (emergency stop, the board then
+//! needs a reset). How fast that is depends on Marlin's emergency parser,
+//! which `connect` asks about with `M115` ([`GcodeGantry::emergency_parser`]):
+//!
+//! - With it (`Cap:EMERGENCY_PARSER:1`), `M410` and `M112` act as their
+//!   bytes arrive, ahead of whatever waits in the firmware's queue.
+//! - Without it (`:0`, or no such line), both are ordinary commands: they
+//!   run when they reach the front of the command queue, after every line
+//!   ahead of them. `M112` is then no faster than `M410` (the same queue)
+//!   and kills the board, so `M410` stays the stop. What delays it is what
+//!   is ahead: a `G1` is done once the planner has a free block (when the
+//!   planner is full, once a planned move has run); a `G4` or `M400` only
+//!   once every planned move has run. The planned moves themselves do not
+//!   delay it: `M410` drops them when it runs. So the adapter keeps that
+//!   queue shallow: one line in flight at a time (whatever `window` says),
+//!   so the stop has at most one line ahead of it, worth one move (one
+//!   cadence of motion); no `G4` or `M400` from the user (the adapter's own
+//!   `M400` follows only a stop or a jog's move); and the receive buffer's
+//!   reserve. `connect` logs a warning ([`log::warn!`]). The price is
+//!   throughput: one line per round trip, polls taking turns with moves.
+//!
+//! Every wait has a timeout: an unanswered line (`ack_timeout`, extended
+//! by `busy:`), the handshake (`connect_timeout`), a controller that
+//! stopped commanding (`command_timeout`: the thread then holds still).
 //!
 //! # Code layout
 //!
 //! - [`config`]: [`GcodeConfig`] and its checks.
+//! - [`allow`]: the allow-list of user and start-up lines.
 //! - [`wire`]: the pure line codec, framing of numbered lines and the
 //!   classification of answers.
 //! - [`link`]: everything above as a state machine without I/O
@@ -95,6 +140,7 @@
 //!   report (`<Jog|MPos:x,y,z|...>`), which needs no window slot and may be
 //!   polled every tick; `ALARM:` lines are faults.
 
+pub mod allow;
 pub mod config;
 pub mod link;
 pub mod wire;
@@ -107,13 +153,15 @@ use std::time::{Duration, Instant};
 
 use nalgebra::Vector3;
 
-pub use self::config::{Axis, AxisMap, Dialect, GcodeConfig, MAX_USER_LINE, Units};
+pub use self::allow::{Allowed, Source};
+pub use self::config::{
+    Axis, AxisMap, Dialect, GcodeConfig, MARLIN_RX_BUFFER, MAX_USER_LINE, MIN_RX_BUFFER, Units,
+};
 pub use self::link::{GcodeStats, Link, RING_LINES, StopOutcome};
 pub use self::wire::{MAX_LINE, Reply, Report, checksum, numbered_line, parse_reply};
 use super::{Capabilities, Command, CommandKind, Embodiment, EmbodimentState, WorkspaceBox};
 use crate::clock::monotonic_ns;
 use crate::error::{EmbodimentFault, Error, Result};
-use config::check_user_line;
 
 /// User lines that may wait to be sent.
 const USER_QUEUE: usize = 8;
@@ -158,6 +206,12 @@ struct SharedState {
     /// Sum of the moves sent, base frame, m.
     commanded: Vector3<f64>,
     fault: Option<(EmbodimentFault, String)>,
+    /// The fault is the refusal of a start outside the workspace.
+    start_refused: bool,
+    /// What `M115` said of the emergency parser.
+    emergency_parser: Option<bool>,
+    /// The number the link's next line gets.
+    next_line: u64,
     stop_outcome: Option<StopOutcome>,
     stats: GcodeStats,
     running: bool,
@@ -201,6 +255,9 @@ impl GcodeGantry {
                 reports: 0,
                 commanded: Vector3::zeros(),
                 fault: None,
+                start_refused: false,
+                emergency_parser: None,
+                next_line: 0,
                 stop_outcome: None,
                 stats: GcodeStats::default(),
                 running: false,
@@ -228,6 +285,9 @@ impl GcodeGantry {
         let deadline = Instant::now() + gantry.config.connect_timeout + Duration::from_millis(200);
         gantry.wait_for(deadline, |s| s.running || s.fault.is_some() || s.exited)?;
         let s = lock(&gantry.shared);
+        if let (true, Some((_, reason))) = (s.start_refused, &s.fault) {
+            return Err(Error::invalid("starting position", reason.clone()));
+        }
         if let Some(e) = gantry.fault_error(&s) {
             return Err(e);
         }
@@ -237,7 +297,20 @@ impl GcodeGantry {
                 "the I/O thread did not finish the handshake".into(),
             ));
         }
+        let emergency_parser = s.emergency_parser;
         drop(s);
+        if emergency_parser != Some(true) {
+            log::warn!(
+                "{}: the firmware reports no emergency parser ({}): M410 and M112 wait in its \
+                 command queue, so the adapter keeps one line in flight and refuses G4/M400 \
+                 (enable EMERGENCY_PARSER in Marlin's Configuration_adv.h for immediate stops)",
+                gantry.name,
+                match emergency_parser {
+                    Some(false) => "Cap:EMERGENCY_PARSER:0",
+                    _ => "no Cap:EMERGENCY_PARSER line in its M115 report",
+                }
+            );
+        }
         Ok(gantry)
     }
 
@@ -292,6 +365,18 @@ impl GcodeGantry {
         self.fault_error(&lock(&self.shared))
     }
 
+    /// Whether the firmware has Marlin's emergency parser, as its `M115`
+    /// reported at connect: `Some(true)` (`Cap:EMERGENCY_PARSER:1`),
+    /// `Some(false)` (`:0`), `None` (not reported). Anything but
+    /// `Some(true)` is treated as absent, which `connect` logs as a warning
+    /// ([`log::warn!`]): stops then wait in the firmware's command queue,
+    /// so the adapter keeps one line in flight at a time and refuses lines
+    /// that wait for the planned moves (`G4`, `M400`); see the
+    /// [module docs](self#safety).
+    pub fn emergency_parser(&self) -> Option<bool> {
+        lock(&self.shared).emergency_parser
+    }
+
     /// How the last stop reached the printer (`None`: none sent yet).
     pub fn stop_outcome(&self) -> Option<StopOutcome> {
         lock(&self.shared).stop_outcome
@@ -308,17 +393,25 @@ impl GcodeGantry {
         lock(&self.shared).reports
     }
 
-    /// Queues one G-code line (a gripper servo `M280`, a feed override
-    /// `M220`), numbered and checksummed like the moves, sent when the
-    /// window has room. Not for motion: moves bypassing the soft limits are
-    /// the caller's responsibility.
+    /// Queues one G-code line, numbered and checksummed like the moves,
+    /// sent when the window has room. The line must pass the allow-list
+    /// ([`allow`]): relative moves `G0`/`G1` with `X Y Z` and `F` (clamped
+    /// by the soft limits like the adapter's own, the feed capped at the
+    /// speed limit), `G4` and `M400`, the queries `M105 M114 M115 M119
+    /// M503`, a servo `M280 P.. S..`, a slowing feed override `M220
+    /// S1..100`. Everything modal or configuration-changing (`G90`, `G91`,
+    /// `G20`/`G21`, `G28`, `G92`, `M92`, `M211`, `M500`–`M502`, `M120`/
+    /// `M121`, `M206`, `T`...) is refused: the adapter's soft limits hold
+    /// only while it alone decides the firmware's modes.
     ///
-    /// Errors: the line is empty, too long or holds `*`, `;` or non-ASCII
-    /// ([`crate::ErrorKind::InvalidArgument`]); the queue of
-    /// `8` lines is full (the same); the link has faulted.
+    /// Errors ([`crate::ErrorKind::InvalidArgument`], the message naming the
+    /// word and why): the line is refused by the allow-list, or is not
+    /// printable ASCII of at most [`MAX_USER_LINE`] bytes without `*` or
+    /// `;`; `G4`/`M400` while the firmware has no emergency parser; the
+    /// queue of `8` lines is full. Or the link has faulted.
     pub fn send_gcode(&mut self, line: &str) -> Result<()> {
-        check_user_line(line)?;
         let mut s = lock(&self.shared);
+        link::check_sendable(&self.config, s.next_line, s.emergency_parser, line)?;
         if let Some(e) = self.fault_error(&s) {
             return Err(e);
         }
@@ -608,6 +701,9 @@ impl IoThread {
             s.fault = link.fault().map(|(f, reason)| (f, reason.to_string()));
         }
         s.stop_outcome = link.stop_outcome();
+        s.start_refused = link.start_refused();
+        s.emergency_parser = link.emergency_parser();
+        s.next_line = link.next_line();
         s.stops_done = link.stops_done();
         s.jogs_done = link.jogs_done();
         if link.stops_finished() != self.stops_finished {

@@ -18,12 +18,16 @@ pub const HANDSHAKE: &str = "M110 N0";
 pub const RELATIVE: &str = "G91";
 /// Report the position.
 pub const POSITION: &str = "M114";
+/// Report the firmware and its capabilities (`Cap:NAME:0|1` lines).
+pub const CAPABILITIES: &str = "M115";
 /// Wait until every move is finished.
 pub const FINISH_MOVES: &str = "M400";
-/// Quick stop: drop the planned moves, stop at once (the board stays up).
+/// Quick stop: drop the planned moves, stop the steppers at once (the
+/// board stays up). Acted on as its bytes arrive with Marlin's emergency
+/// parser; without it, when it reaches the front of the command queue.
 pub const QUICK_STOP: &str = "M410";
-/// Emergency stop, sent unnumbered (Marlin acts on it when it reads it,
-/// even with a full command queue); the board then needs a reset.
+/// Emergency stop, sent unnumbered; the board then needs a reset. Like
+/// `M410`, immediate only with the emergency parser.
 pub const EMERGENCY_STOP: &[u8] = b"M112\n";
 /// The last resort when the link broke: both stops, unnumbered, in one write.
 pub const LAST_RESORT: &[u8] = b"M410\nM112\n";
@@ -40,6 +44,31 @@ pub fn numbered_line(n: u64, command: &str) -> String {
     out.pop(); // the '\n'
     // Only ASCII digits and the command's bytes went in.
     String::from_utf8_lossy(&out).into_owned()
+}
+
+/// How many decimal digits `v` has.
+pub fn decimal_digits(mut v: u64) -> usize {
+    let mut d = 1;
+    while v >= 10 {
+        v /= 10;
+        d += 1;
+    }
+    d
+}
+
+/// The length of `N<n> <command>*<checksum>\n`, bytes, without framing it.
+pub fn framed_len(n: u64, command: &str) -> usize {
+    let digits = decimal_digits;
+    let mut cs = b'N' ^ b' ' ^ checksum(command.as_bytes());
+    let mut m = n;
+    loop {
+        cs ^= b'0' + (m % 10) as u8;
+        m /= 10;
+        if m == 0 {
+            break;
+        }
+    }
+    1 + digits(n) + 1 + command.len() + 1 + digits(u64::from(cs)) + 1
 }
 
 /// Appends `N<n> <command>*<checksum>\n` to `out` (no allocation while
@@ -100,7 +129,19 @@ pub enum Reply {
     Error,
     /// `start`: the firmware (re)started.
     Start,
+    /// `Cap:NAME:1` / `Cap:NAME:0`: one of `M115`'s capability lines.
+    Capability(Capability, bool),
     /// Anything else (`echo:`, `wait`, banners, temperatures).
+    Other,
+}
+
+/// The capabilities the adapter looks for in `M115`'s report.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Capability {
+    /// `EMERGENCY_PARSER`: `M112`, `M410` (and `M108`, `M876`) are acted on
+    /// as their bytes arrive, ahead of the command queue.
+    EmergencyParser,
+    /// Any other.
     Other,
 }
 
@@ -169,6 +210,21 @@ pub fn parse_reply(line: &str) -> Reply {
     }
     if t == "start" {
         return Reply::Start;
+    }
+    if let Some(cap) = t.strip_prefix("Cap:") {
+        if let Some((name, value)) = cap.rsplit_once(':') {
+            let on = match value.trim() {
+                "1" => true,
+                "0" => false,
+                _ => return Reply::Other,
+            };
+            let which = if name.trim().eq_ignore_ascii_case("EMERGENCY_PARSER") {
+                Capability::EmergencyParser
+            } else {
+                Capability::Other
+            };
+            return Reply::Capability(which, on);
+        }
     }
     if t.starts_with("X:") {
         if let Some(r) = parse_report(t) {
@@ -261,6 +317,16 @@ mod tests {
         let mut out = b"x".to_vec();
         frame(&mut out, 0, HANDSHAKE);
         assert_eq!(out, b"xN0 M110 N0*125\n");
+        for (n, cmd) in [
+            (0, "M110 N0"),
+            (7, "G1 X0.500 F600"),
+            (12345, "M410"),
+            (9, ""),
+        ] {
+            let mut out = Vec::new();
+            frame(&mut out, n, cmd);
+            assert_eq!(framed_len(n, cmd), out.len(), "{n} {cmd}");
+        }
     }
 
     #[test]
@@ -334,6 +400,23 @@ mod tests {
             other => panic!("{other:?}"),
         }
         assert_eq!(parse_reply("X:nan Y:0 Z:0"), Reply::Other);
+        assert_eq!(
+            parse_reply("Cap:EMERGENCY_PARSER:1"),
+            Reply::Capability(Capability::EmergencyParser, true)
+        );
+        assert_eq!(
+            parse_reply("Cap:EMERGENCY_PARSER:0"),
+            Reply::Capability(Capability::EmergencyParser, false)
+        );
+        assert_eq!(
+            parse_reply("Cap:AUTOREPORT_TEMP:1"),
+            Reply::Capability(Capability::Other, true)
+        );
+        assert_eq!(parse_reply("Cap:EMERGENCY_PARSER:yes"), Reply::Other);
+        assert_eq!(
+            parse_reply("FIRMWARE_NAME:Marlin 2.1.2 PROTOCOL_VERSION:1.0"),
+            Reply::Other
+        );
     }
 
     #[test]
