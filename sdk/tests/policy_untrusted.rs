@@ -710,3 +710,78 @@ fn a_model_without_an_image_size_is_taken_as_trained_on_320x427() {
         "{reason}"
     );
 }
+
+/// The metadata entry appended to the shipped models (`metadata_props`,
+/// field 14, holding `tactile.image_size` = `320x427`): protobuf
+/// concatenates repeated fields, so appending it leaves every byte the
+/// training wrote in place.
+const IMAGE_SIZE_ENTRY: &[u8] = b"\x72\x1d\x0a\x12tactile.image_size\x12\x07320x427";
+
+/// The shipped models declare the image size they were trained on, added
+/// by a metadata-only rewrite: without the appended entry each file is the
+/// model as trained, and the two answer every input bit for bit alike (the
+/// reference pairs' tensors and random ones).
+#[test]
+fn the_shipped_models_declare_320x427_and_answer_as_before_it_was_added() {
+    let fixtures = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../tests/fixtures/reference/pipeline/expected.json");
+    let cases: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&fixtures).unwrap()).unwrap();
+    for (name, key, channels) in [("hhd-sfe-pt", "hhd", 8), ("linear-sf", "shear_field", 4)] {
+        let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("../models")
+            .join(format!("{name}.onnx"));
+        let stamped = std::fs::read(&path).unwrap();
+        let meta = tactile::policy::read_metadata_props(&stamped).unwrap();
+        assert_eq!(meta[IMAGE_SIZE_KEY], "320x427", "{name}");
+        let trained = stamped
+            .strip_suffix(IMAGE_SIZE_ENTRY)
+            .unwrap_or_else(|| panic!("{name}: the image size is not the appended entry"));
+        assert!(
+            !tactile::policy::read_metadata_props(trained)
+                .unwrap()
+                .contains_key(IMAGE_SIZE_KEY)
+        );
+        let pipeline = tactile::policy::pipeline_for_model(&meta, config());
+        let open = |bytes: &[u8]| {
+            OnnxPolicy::from_bytes(name, bytes, &pipeline, &OnnxOptions::default()).unwrap()
+        };
+        let (mut now, mut before) = (open(&stamped), open(trained));
+        assert_eq!(now.contract().image_size, [320, 427]);
+        assert_eq!(
+            now.contract().metadata.image_size.as_deref(),
+            Some("320x427")
+        );
+        assert_eq!(before.contract().metadata.image_size, None);
+        let shape = [channels, 13, 18];
+        let mut inputs: Vec<Vec<f32>> = cases["cases"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| {
+                let t: Vec<f32> = c[key]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .flat_map(|row| row.as_array().unwrap())
+                    .flat_map(|cells| cells.as_array().unwrap())
+                    .map(|v| v.as_f64().unwrap() as f32)
+                    .collect();
+                t
+            })
+            .collect();
+        let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(3);
+        for _ in 0..16 {
+            inputs.push(
+                (0..channels * 13 * 18)
+                    .map(|_| rand::RngExt::random_range(&mut rng, -3.0f32..3.0))
+                    .collect(),
+            );
+        }
+        for x in inputs {
+            let x = Tensor::from_vec(shape, x).unwrap();
+            let (a, b) = (now.infer(&x).unwrap(), before.infer(&x).unwrap());
+            assert_eq!(a.map(f32::to_bits), b.map(f32::to_bits), "{name}");
+        }
+    }
+}

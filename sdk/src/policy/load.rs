@@ -40,9 +40,11 @@ use crate::perception::{Mode, PipelineConfig, Representation};
 pub struct LoadOptions {
     /// How ONNX Runtime runs the model.
     pub onnx: OnnxOptions,
-    /// Rows of the sensor images the pipeline takes.
+    /// Rows of the sensor images the pipeline takes. A model trained on
+    /// another image size (`tactile.image_size`; 320×427 when it has none)
+    /// is refused naming that key.
     pub image_rows: usize,
-    /// Columns of the sensor images the pipeline takes.
+    /// Columns of the sensor images the pipeline takes (as `image_rows`).
     pub image_cols: usize,
     /// [`PipelineConfig::parallel`].
     pub parallel: bool,
@@ -127,9 +129,11 @@ impl std::fmt::Debug for LoadedPolicy {
 /// checks the contract against it and warms the model up.
 ///
 /// Errors: the file cannot be read ([`crate::ErrorKind::Io`]); it is not
-/// an ONNX model or breaks the contract, or does not fit a mode or
+/// an ONNX model, holds a non-finite number anywhere, breaks the contract,
+/// was trained on another image size, or does not fit a mode or
 /// representation the caller asked for ([`crate::ErrorKind::Model`],
-/// naming the field); ONNX Runtime cannot be found or run
+/// naming the field); ONNX Runtime cannot be found or run, or loading or
+/// the warm-up runs over its limit in [`OnnxOptions`]
 /// ([`crate::ErrorKind::Runtime`]); the warm-up output is not finite.
 pub fn load(path: impl AsRef<Path>, options: &LoadOptions) -> Result<LoadedPolicy> {
     let path = path.as_ref();
