@@ -201,7 +201,7 @@ fn decompression_bombs_are_refused_within_64_mib() {
         "{text}"
     );
     println!(
-        "1 GiB claimed by a {} byte file: peak heap {} bytes",
+        "1 GiB claimed by a {} byte file: peak heap {} bytes: {text}",
         bomb.len(),
         peak
     );

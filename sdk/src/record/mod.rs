@@ -8,6 +8,11 @@
 //! `/compressed` appended), `/robot/ee_twist` (`TwistStamped`, tool
 //! frame), `/robot/ee_pose` (`PoseStamped`, base frame), `/robot/ee_wrench`
 //! (`WrenchStamped`, tool frame). Other topics are ignored when reading.
+//!
+//! Reading holds a file to [`ReadLimits`] before anything it states sizes
+//! an allocation or a loop; writing closes each chunk as it fills and
+//! writes it through, so a killed recorder loses only the chunk it was
+//! filling, and syncs at [`RecorderOptions::sync_interval`].
 
 mod cdr;
 mod limits;

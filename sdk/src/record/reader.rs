@@ -113,13 +113,26 @@ struct Packed {
 }
 
 impl Packed {
-    fn decode(&self) -> Result<RecordedFrame> {
+    /// Decodes the file (image_io holds it to 4096 x 4096 pixels while it
+    /// decodes), then holds its sides to `limits`.
+    fn decode(&self, limits: &ReadLimits) -> Result<RecordedFrame> {
         let image = crate::image_io::decode_compressed(&self.file).map_err(|reason| {
             Error::invalid(
                 "recorded image",
                 format!("{}: format {:?}: {reason}", self.topic, self.format),
             )
         })?;
+        let (rows, cols) = image.size();
+        if rows.max(cols) > limits.max_image_side as usize {
+            return Err(Error::invalid(
+                "recorded image",
+                format!(
+                    "{}: a {rows}x{cols} image is over the limit of {} a side \
+                     (ReadLimits::max_image_side)",
+                    self.topic, limits.max_image_side
+                ),
+            ));
+        }
         Ok(RecordedFrame {
             capture_ns: self.capture_ns,
             receive_ns: self.receive_ns,
@@ -235,7 +248,7 @@ impl Recording {
                         )));
                     }
                     let frame = p
-                        .decode()
+                        .decode(limits)
                         .map_err(|e| decode(format!("{} message {}: {e}", p.topic, p.sequence)))?;
                     decoded += frame.image.as_bytes().len() as u64;
                     raw.push(frame);
@@ -831,6 +844,23 @@ mod tests {
         assert_eq!(
             rec.frames[0][0].image.as_bytes(),
             &[1, 1, 1, 2, 2, 2, 3, 3, 3, 4, 4, 4, 5, 5, 5, 6, 6, 6]
+        );
+        // Compressed images are held to the same side limit once decoded.
+        let png = compressed(5, "png", &png_file(&picture(8, 10, 1)));
+        let file = mcap_file(&[(LEFT, COMPRESSED_IMAGE, 5, png)]);
+        let narrow = ReadLimits {
+            max_image_side: 8,
+            ..ReadLimits::default()
+        };
+        let err = Recording::from_bytes_with(&file, "png", &narrow).unwrap_err();
+        assert!(
+            err.to_string()
+                .contains("a 8x10 image is over the limit of 8 a side"),
+            "{err}"
+        );
+        assert_eq!(
+            Recording::from_bytes(&file, "png").unwrap().image_size(),
+            Some((8, 10))
         );
     }
 
