@@ -89,10 +89,10 @@ pub fn abandoned_loads() -> usize {
 /// Waits up to `limit` for every load that ran out of time to end; returns
 /// how many are still running (0: all ended).
 pub fn wait_for_abandoned_loads(limit: Duration) -> usize {
-    let deadline = Instant::now() + limit;
+    let started = Instant::now();
     let mut count = ABANDONED.lock().unwrap_or_else(PoisonError::into_inner);
     while *count > 0 {
-        let left = deadline.saturating_duration_since(Instant::now());
+        let left = limit.saturating_sub(started.elapsed());
         if left.is_zero() {
             break;
         }
