@@ -77,12 +77,14 @@ test-under-load: setup
 	scripts/under-load.sh 3
 
 # Coverage-guided fuzzing (cargo fuzz, libFuzzer) of each target in turn:
-# the recording reader and the firmware bridge's codec. make test gives each
+# the recording reader, the firmware bridge's codec and its handshake and
+# session logic. make test gives each
 # 20 s; `make fuzz FUZZ_SECONDS=3600` for a real run (per target).
 # The machine's stable toolchain is told to accept the sanitizer flags.
 # Each target's longest input: a recording of a few chunks; a datagram
-# (the longest message is 100 bytes; longer inputs only test the length check).
-FUZZ_TARGETS := recording:65536 bridge_codec:256
+# (the longest message is 112 bytes; longer inputs only test the length
+# check); a few dozen handshake and session steps.
+FUZZ_TARGETS := recording:65536 bridge_codec:256 bridge_handshake:4096
 
 fuzz: setup
 	for tl in $(FUZZ_TARGETS); do \

@@ -1,13 +1,16 @@
 //! `tactile bridge-receiver`: the firmware bridge's reference receiver, for
-//! bring-up by hand and for `tactile run --embodiment udp:ADDR:PORT`.
+//! bring-up by hand and for `tactile run --embodiment udp:ADDR:PORT`;
+//! `tactile bridge-keygen`: a robot's pre-shared key.
 
 use std::net::SocketAddr;
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use serde::Serialize;
+use tactile::embodiment::udp::bridge::keyfile;
 use tactile::embodiment::udp::bridge::receiver::{
     AxisLimits, ReceiverConfig, ReceiverHandle, Snapshot,
 };
@@ -29,9 +32,16 @@ pub struct Args {
     /// Address to listen on, e.g. 127.0.0.1:47000 (port 0: any free port).
     #[arg(long, value_name = "ADDR:PORT")]
     listen: SocketAddr,
+    /// The robot's pre-shared key (`tactile bridge-keygen`; mode 0600).
+    #[arg(long, value_name = "FILE")]
+    key_file: PathBuf,
     /// Watchdog period: axes stop this long after the last valid message.
     #[arg(long, default_value_t = 50)]
     watchdog_ms: u64,
+    /// How long a velocity set-point is followed without a newer one, ms
+    /// (at most the watchdog period; default: the watchdog period).
+    #[arg(long)]
+    lifetime_ms: Option<u64>,
     /// Set-points held up longer than this in the network are refused.
     #[arg(long, default_value_t = 25)]
     max_age_ms: u64,
@@ -74,6 +84,7 @@ fn state_name(s: ReceiverState) -> &'static str {
         ReceiverState::Running => "running",
         ReceiverState::StoppedByWatchdog => "stopped-by-watchdog",
         ReceiverState::StoppedByCommand => "stopped-by-command",
+        ReceiverState::SetPointExpired => "set-point-expired",
     }
 }
 
@@ -120,8 +131,20 @@ pub fn run(args: &Args) -> Result<()> {
             bail!("--duration {d}: must be a positive number of seconds");
         }
     }
-    let mut config = ReceiverConfig::new(args.listen);
+    let key = keyfile::read(&args.key_file)?;
+    let mut config = ReceiverConfig::new(args.listen, key);
     config.watchdog = Duration::from_millis(args.watchdog_ms);
+    config.set_point_lifetime = match args.lifetime_ms {
+        Some(0) => bail!("--lifetime-ms must be positive"),
+        Some(ms) if ms > args.watchdog_ms => {
+            bail!(
+                "--lifetime-ms {ms} is longer than the watchdog (--watchdog-ms {})",
+                args.watchdog_ms
+            )
+        }
+        Some(ms) => Duration::from_millis(ms),
+        None => config.watchdog,
+    };
     config.max_age = Duration::from_millis(args.max_age_ms);
     config.limits = AxisLimits {
         max_speed: profile.robot.limits.max_speed,
@@ -159,4 +182,19 @@ pub fn run(args: &Args) -> Result<()> {
     let t = start.elapsed().as_secs_f64();
     let last = receiver.shutdown();
     line(t, &last, true, args.json)
+}
+
+/// Write a new pre-shared key for one robot's firmware bridge into FILE
+/// (64 hex digits, mode 0600; an existing file is never overwritten). Give
+/// the same file to the receiver (`bridge-receiver --key-file`) and the
+/// host (`run --bridge-key`). Whoever reads it can move the robot.
+#[derive(clap::Args)]
+pub struct KeygenArgs {
+    /// The key file to create.
+    file: PathBuf,
+}
+
+pub fn keygen(args: &KeygenArgs) -> Result<()> {
+    keyfile::write_new(&args.file, &keyfile::generate())?;
+    print_text(&format!("wrote a new key to {}\n", args.file.display()))
 }

@@ -52,6 +52,7 @@ enum Command {
     Eval(eval::Args),
     Gantry(gantry::Args),
     BridgeReceiver(bridge::Args),
+    BridgeKeygen(bridge::KeygenArgs),
 }
 
 fn main() -> ExitCode {
@@ -70,6 +71,7 @@ fn main() -> ExitCode {
         Command::Eval(args) => eval::run(&args),
         Command::Gantry(args) => gantry::run(&args),
         Command::BridgeReceiver(args) => bridge::run(&args),
+        Command::BridgeKeygen(args) => bridge::keygen(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -6,7 +6,8 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use serde::Serialize;
 use tactile::embodiment::gcode::{GcodeConfig, GcodeGantry};
-use tactile::embodiment::udp::bridge::wire::ReceiverState;
+use tactile::embodiment::udp::bridge::keyfile;
+use tactile::embodiment::udp::bridge::wire::{Psk, ReceiverState};
 use tactile::embodiment::udp::{UdpConfig, UdpEmbodiment};
 use tactile::perception::Mode;
 use tactile::record::{Recorder, RecorderOptions};
@@ -51,6 +52,10 @@ pub struct Args {
     /// With udp:..., the profile that describes the robot.
     #[arg(long, default_value = "panda")]
     profile: String,
+    /// With udp:..., the robot's pre-shared key file (`tactile
+    /// bridge-keygen`; mode 0600).
+    #[arg(long, value_name = "FILE")]
+    bridge_key: Option<PathBuf>,
     /// The policy: a model file (ONNX; its metadata picks the
     /// representation and preprocessing), a shipped model's name, or
     /// `reference` for v = F / B (default: the shipped hhd-sfe-pt, found in
@@ -160,7 +165,7 @@ struct Link {
 enum Robot {
     Sim(Profile),
     Gcode(Box<GcodeConfig>, Profile),
-    Udp(std::net::SocketAddr, Profile),
+    Udp(std::net::SocketAddr, Psk, Profile),
 }
 
 fn robot(args: &Args) -> Result<Robot> {
@@ -174,7 +179,15 @@ fn robot(args: &Args) -> Result<Robot> {
         let peer = addr.parse().with_context(|| {
             format!("--embodiment {:?}: expected udp:ADDR:PORT", args.embodiment)
         })?;
-        return Ok(Robot::Udp(peer, Profile::by_name(&args.profile)?));
+        let Some(key_file) = &args.bridge_key else {
+            bail!(
+                "--embodiment {:?}: the bridge is authenticated; give the robot's key with \
+                 --bridge-key FILE (`tactile bridge-keygen FILE` makes one)",
+                args.embodiment
+            );
+        };
+        let key = keyfile::read(key_file)?;
+        return Ok(Robot::Udp(peer, key, Profile::by_name(&args.profile)?));
     }
     if !args.embodiment.starts_with("sim:") {
         bail!(
@@ -195,7 +208,7 @@ pub fn run(args: &Args) -> Result<()> {
         bail!("--record: only runs on a sim: robot can be recorded so far");
     }
     let profile = match &robot {
-        Robot::Sim(p) | Robot::Gcode(_, p) | Robot::Udp(_, p) => p.clone(),
+        Robot::Sim(p) | Robot::Gcode(_, p) | Robot::Udp(_, _, p) => p.clone(),
     };
     if !(args.seconds.is_finite() && args.seconds > 0.0 && args.seconds <= 3600.0) {
         bail!("--seconds {}: must be in (0, 3600]", args.seconds);
@@ -266,9 +279,10 @@ pub fn run(args: &Args) -> Result<()> {
                 .map_err(|f| failed_run(f, "gcode", "closed-loop run on the gantry", args))?;
             (report, None)
         }
-        Robot::Udp(peer, profile) => {
-            let mut udp = UdpEmbodiment::connect(UdpConfig::for_robot(peer, &profile.robot))
-                .with_context(|| format!("cannot connect to the bridge receiver at {peer}"))?;
+        Robot::Udp(peer, key, profile) => {
+            let mut udp =
+                UdpEmbodiment::connect(UdpConfig::for_robot(peer, key, &profile.robot))
+                    .with_context(|| format!("cannot connect to the bridge receiver at {peer}"))?;
             let report = run_closed_loop_on(config, policy, args.seconds, &mut udp, &interrupt)
                 .map_err(|f| failed_run(f, "udp", "closed-loop run over the bridge", args))?;
             // The run ended with a stop: wait (briefly) for the receiver's

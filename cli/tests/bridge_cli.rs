@@ -2,13 +2,35 @@
 //! processes talking over 127.0.0.1.
 
 use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
+use std::sync::OnceLock;
 
 use serde_json::Value;
 
 /// One closed loop at a time: two runs' perception on two cores make the
 /// frames late (stale ticks), which the first test counts.
 static ONE_RUN: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// A new key file made by `tactile bridge-keygen` in the temporary
+/// directory, named `name` (unique to this process).
+fn new_key(name: &str) -> PathBuf {
+    let path = std::env::temp_dir().join(format!("tactile-{name}-{}.key", std::process::id()));
+    let _ = std::fs::remove_file(&path);
+    let out = Command::new(env!("CARGO_BIN_EXE_tactile"))
+        .arg("bridge-keygen")
+        .arg(&path)
+        .output()
+        .expect("run tactile bridge-keygen");
+    assert!(out.status.success(), "{out:?}");
+    path
+}
+
+/// The key both ends of these tests share.
+fn key() -> &'static Path {
+    static KEY: OnceLock<PathBuf> = OnceLock::new();
+    KEY.get_or_init(|| new_key("bridge"))
+}
 
 /// Starts `tactile bridge-receiver` on a free loopback port for `seconds`,
 /// with `extra` arguments; returns it, its output after the first line, and
@@ -26,6 +48,8 @@ fn receiver(
             "bridge-receiver",
             "--listen",
             "127.0.0.1:0",
+            "--key-file",
+            key().to_str().unwrap(),
             "--duration",
             seconds,
             "--print-ms",
@@ -61,6 +85,9 @@ fn udp_run(addr: &str, extra: &[&str]) -> std::process::Output {
         "--push",
         "3,0,0",
     ]);
+    if !extra.contains(&"--bridge-key") {
+        run.arg("--bridge-key").arg(key());
+    }
     if !extra.contains(&"--flight-log") {
         run.arg("--flight-log").arg(&default_log);
     }
@@ -156,7 +183,7 @@ fn a_udp_run_moves_the_receivers_axes_and_leaves_them_stopped() {
     assert_eq!(last["watchdog_trips"], 0);
     // Every datagram the host sent reached the receiver (loopback): the
     // set-points, the stops (a hold sends one, then nothing until it
-    // resumes) and the handshake's heartbeat. How many ticks held stale is
+    // resumes) and the handshake's hello and heartbeat. How many ticks held stale is
     // the load's (30 of 100 with both cores busy), reported.
     let (applied, stops) = (
         last["applied"].as_u64().unwrap(),
@@ -164,7 +191,7 @@ fn a_udp_run_moves_the_receivers_axes_and_leaves_them_stopped() {
     );
     let sent = report["link"]["sent"].as_u64().unwrap();
     eprintln!("applied {applied} + stops {stops} of {sent} sent, {ticks} ticks");
-    assert_eq!(applied + stops + 1, sent, "{last} {report}");
+    assert_eq!(applied + stops + 2, sent, "{last} {report}");
     let link = &report["link"];
     assert_eq!(link["receiver_state"], "StoppedByCommand");
     // Up, or degraded when the last statuses came late (a busy host); never down.
@@ -182,8 +209,79 @@ fn a_udp_run_with_nobody_listening_fails_with_one_line() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.starts_with("tactile: error: cannot connect"), "{err}");
-    assert!(err.contains("no status"), "{err}");
+    assert!(err.contains("no challenge"), "{err}");
     assert_eq!(err.lines().count(), 1, "{err}");
+}
+
+#[test]
+fn a_udp_run_with_another_key_is_refused_and_the_robot_stays_idle() {
+    let (mut rx, mut out, addr) = receiver("3", &["--json"]);
+    let other = new_key("other");
+    let run = udp_run(&addr, &["--bridge-key", other.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(!run.status.success(), "{err}");
+    assert!(
+        err.contains("no challenge") && err.contains("same key"),
+        "{err}"
+    );
+    assert_eq!(err.lines().count(), 1, "{err}");
+    let mut last = String::new();
+    out.read_line(&mut last).unwrap();
+    let _ = rx.wait();
+    let last: Value = serde_json::from_str(&last).unwrap();
+    assert_eq!(last["state"], "idle", "{last}");
+    assert_eq!(last["applied"], 0, "{last}");
+    assert!(last["rejected"].as_u64().unwrap() >= 1, "{last}");
+}
+
+#[test]
+fn a_udp_run_without_a_key_says_how_to_make_one() {
+    let out = Command::new(env!("CARGO_BIN_EXE_tactile"))
+        .args(["run", "--embodiment", "udp:127.0.0.1:9", "--push", "3,0,0"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("--bridge-key FILE") && err.contains("tactile bridge-keygen"),
+        "{err}"
+    );
+    assert_eq!(err.lines().count(), 1, "{err}");
+}
+
+#[test]
+fn keygen_never_overwrites_and_a_readable_key_is_refused() {
+    let path = new_key("keygen");
+    let first = std::fs::read_to_string(&path).unwrap();
+    assert_eq!(first.trim().len(), 64);
+    let again = Command::new(env!("CARGO_BIN_EXE_tactile"))
+        .arg("bridge-keygen")
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(!again.status.success());
+    assert_eq!(std::fs::read_to_string(&path).unwrap(), first);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        assert_eq!(
+            std::fs::metadata(&path).unwrap().permissions().mode() & 0o777,
+            0o600
+        );
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o640)).unwrap();
+        let rx = Command::new(env!("CARGO_BIN_EXE_tactile"))
+            .args(["bridge-receiver", "--listen", "127.0.0.1:0", "--key-file"])
+            .arg(&path)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&rx.stderr);
+        assert!(!rx.status.success());
+        assert!(
+            err.contains("mode 640") && err.contains("chmod 600"),
+            "{err}"
+        );
+    }
+    let _ = std::fs::remove_file(&path);
 }
 
 #[test]
@@ -239,6 +337,8 @@ fn ctrl_c_stops_the_robot_and_ends_the_run_cleanly() {
             "run",
             "--embodiment",
             &format!("udp:{addr}"),
+            "--bridge-key",
+            key().to_str().unwrap(),
             "--push",
             "3,0,0",
             "--seconds",

@@ -118,6 +118,10 @@ impl UdpLink {
         })
     }
 
+    /// Foreign (or interrupted) reads [`UdpLink::recv`] makes at most
+    /// before it returns `None`.
+    pub const MAX_FOREIGN_PER_RECV: usize = 32;
+
     /// The bound address (with the port the OS chose).
     pub fn local_addr(&self) -> SocketAddr {
         self.local
@@ -177,14 +181,15 @@ impl UdpLink {
     }
 
     /// The next datagram from an allowed peer, or `None` if there is none
-    /// now (the socket is non-blocking). Datagrams from anyone else
-    /// are dropped and counted on the way. A datagram longer than `buf` is
-    /// truncated to it (so give one byte more than the longest message, and
-    /// decode refuses it by its length).
+    /// now (the socket is non-blocking) or [`UdpLink::MAX_FOREIGN_PER_RECV`]
+    /// datagrams from anyone else came first: those are dropped and counted
+    /// on the way, and a flood of them cannot keep the caller here. A
+    /// datagram longer than `buf` is truncated to it (so give one byte more
+    /// than the longest message, and decode refuses it by its length).
     ///
     /// Errors: an OS error other than "nothing to read".
     pub fn recv(&mut self, buf: &mut [u8]) -> Result<Option<(usize, SocketAddr)>, LinkError> {
-        loop {
+        for _ in 0..Self::MAX_FOREIGN_PER_RECV {
             match self.socket.recv_from(buf) {
                 Ok((n, peer)) => {
                     if self.allowed(&peer) {
@@ -214,5 +219,6 @@ impl UdpLink {
                 }
             }
         }
+        Ok(None)
     }
 }

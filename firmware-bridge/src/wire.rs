@@ -1,37 +1,219 @@
-//! The wire format: fixed-size little-endian messages with a CRC-32C.
+//! The wire format, version 2: fixed-size little-endian messages, each
+//! sealed with a truncated HMAC-SHA-256 tag.
 //!
 //! Every message is a 28-byte header, a payload whose size is fixed by the
-//! message type, and a 4-byte CRC-32C (Castagnoli) of everything before
-//! it. One message per UDP datagram, and the datagram is exactly the
-//! message: trailing bytes are an error. `firmware-bridge/README.md` has
-//! the byte-by-byte tables and test vectors.
+//! message type, and a 16-byte tag: the first 16 bytes of HMAC-SHA-256 over
+//! everything before it, under a key that the message's type and session
+//! select ([`KeyClass`]). One message per UDP datagram, and the datagram is
+//! exactly the message: trailing bytes are an error.
+//! `firmware-bridge/README.md` has the byte tables, the handshake, the
+//! threat model and test vectors.
 //!
-//! [`Message::decode`] never panics: it returns a typed [`DecodeError`]
-//! for any input it refuses, and whatever it accepts re-encodes to the
-//! same bytes (reserved bytes must be zero, enums must be known values,
-//! floats must be finite). [`Message::encode`] refuses what decode would
-//! refuse, so anything sent can be received.
+//! Decoding is in two steps so that nothing unauthenticated is ever read as
+//! a value: [`Message::open`] checks the structure (length, magic, version,
+//! type) and says which key the message needs ([`Sealed::key_class`],
+//! [`Sealed::session`]); [`Sealed::verify`] checks the tag in constant time
+//! and only then parses the fields. Neither panics on any input, and
+//! whatever is accepted re-encodes to the same bytes (reserved bytes must
+//! be zero, enums known values, floats finite). [`Message::encode`] refuses
+//! what decode would refuse, so anything sent can be received.
+//!
+//! No allocation anywhere: a [`MacKey`] is the HMAC state after the key
+//! (two SHA-256 blocks), copied per message.
 
-use crc::{CRC_32_ISCSI, Crc};
+use hmac::{Hmac, KeyInit, Mac};
+use sha2::Sha256;
 
 /// First four bytes of every message: `TCTB`.
 pub const MAGIC: [u8; 4] = *b"TCTB";
 
 /// The protocol version this code speaks.
-pub const VERSION: u8 = 1;
+pub const VERSION: u8 = 2;
 
 /// Bytes of the common header.
 pub const HEADER_LEN: usize = 28;
 
-/// Bytes of the CRC trailer.
-pub const CRC_LEN: usize = 4;
+/// Bytes of the tag (HMAC-SHA-256 truncated to its first 16 bytes).
+pub const TAG_LEN: usize = 16;
+
+/// Bytes of a handshake nonce.
+pub const NONCE_LEN: usize = 16;
+
+/// Bytes of a pre-shared key.
+pub const KEY_LEN: usize = 32;
 
 /// The largest message, bytes (a status).
 pub const MAX_MESSAGE_LEN: usize = MessageType::Status.wire_len();
 
-/// CRC-32C (Castagnoli; `crc` calls it CRC-32/ISCSI): poly 0x1EDC6F41,
-/// reflected, init and xorout 0xFFFFFFFF, check value 0xE3069283.
-pub const CRC: Crc<u32> = Crc::<u32>::new(&CRC_32_ISCSI);
+/// The session field of messages that belong to no session (hello, and a
+/// stop sealed with the handshake key).
+pub const NO_SESSION: u32 = 0;
+
+type HmacSha256 = Hmac<Sha256>;
+
+/// A robot's pre-shared key: 32 bytes that the host and the receiver
+/// both hold. It is never used as a MAC key itself: [`Psk::handshake_key`]
+/// and [`Psk::session_keys`] derive the keys from it.
+#[derive(Clone, PartialEq, Eq)]
+pub struct Psk([u8; KEY_LEN]);
+
+impl core::fmt::Debug for Psk {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        // A key never reaches a log.
+        f.write_str("Psk(..)")
+    }
+}
+
+/// A keyed HMAC-SHA-256, ready to tag or verify one message.
+#[derive(Clone)]
+pub struct MacKey(HmacSha256);
+
+impl core::fmt::Debug for MacKey {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str("MacKey(..)")
+    }
+}
+
+/// The two keys of one session, one per direction (so a message can never
+/// be reflected back to its sender as if the other end had sent it).
+#[derive(Clone, Debug)]
+pub struct SessionKeys {
+    /// Seals set-points, heartbeats and stops.
+    pub host_to_receiver: MacKey,
+    /// Seals statuses.
+    pub receiver_to_host: MacKey,
+}
+
+const LABEL_HANDSHAKE: &[u8] = b"TCTB v2 handshake";
+const LABEL_HOST_TO_RECEIVER: &[u8] = b"TCTB v2 host to receiver";
+const LABEL_RECEIVER_TO_HOST: &[u8] = b"TCTB v2 receiver to host";
+
+/// HMAC-SHA-256 keyed with 32 bytes. HMAC zero-pads a key shorter than
+/// the hash's 64-byte block to the block (RFC 2104, section 2), so keying it
+/// with the padded block is keying it with `key`, and cannot fail.
+fn keyed(key: &[u8; 32]) -> HmacSha256 {
+    let mut block = [0u8; 64];
+    block[..32].copy_from_slice(key);
+    <HmacSha256 as KeyInit>::new(&block.into())
+}
+
+fn hmac(key: &[u8; 32], parts: &[&[u8]]) -> [u8; 32] {
+    let mut m = keyed(key);
+    for p in parts {
+        m.update(p);
+    }
+    m.finalize().into_bytes().into()
+}
+
+impl MacKey {
+    /// The MAC keyed with `key` (32 derived bytes).
+    fn from_bytes(key: &[u8; 32]) -> Self {
+        MacKey(keyed(key))
+    }
+
+    /// The tag of `bytes`.
+    pub fn tag(&self, bytes: &[u8]) -> [u8; TAG_LEN] {
+        let mut m = self.0.clone();
+        m.update(bytes);
+        let full = m.finalize().into_bytes();
+        let mut tag = [0u8; TAG_LEN];
+        tag.copy_from_slice(&full[..TAG_LEN]);
+        tag
+    }
+
+    /// Whether `tag` is the tag of `bytes` (constant time).
+    pub fn verify(&self, bytes: &[u8], tag: &[u8]) -> bool {
+        let mut m = self.0.clone();
+        m.update(bytes);
+        m.verify_truncated_left(tag).is_ok()
+    }
+}
+
+impl Psk {
+    /// The key with these bytes.
+    pub const fn new(bytes: [u8; KEY_LEN]) -> Self {
+        Psk(bytes)
+    }
+
+    /// Its bytes (to store it).
+    pub const fn bytes(&self) -> &[u8; KEY_LEN] {
+        &self.0
+    }
+
+    /// The key of messages outside a session: hello, challenge, and a stop
+    /// any holder of the key may send. `HMAC(psk, "TCTB v2 handshake")`.
+    pub fn handshake_key(&self) -> MacKey {
+        MacKey::from_bytes(&hmac(&self.0, &[LABEL_HANDSHAKE]))
+    }
+
+    /// The keys of the session that a handshake with these nonces set up:
+    /// `HMAC(psk, label ‖ host nonce ‖ receiver nonce ‖ session, LE u32)`
+    /// with one label per direction. Both nonces are fresh per handshake,
+    /// so no key (and no captured datagram) carries over to a later session.
+    pub fn session_keys(
+        &self,
+        host_nonce: &[u8; NONCE_LEN],
+        receiver_nonce: &[u8; NONCE_LEN],
+        session: u32,
+    ) -> SessionKeys {
+        let s = session.to_le_bytes();
+        let derive = |label: &[u8]| {
+            MacKey::from_bytes(&hmac(&self.0, &[label, host_nonce, receiver_nonce, &s]))
+        };
+        SessionKeys {
+            host_to_receiver: derive(LABEL_HOST_TO_RECEIVER),
+            receiver_to_host: derive(LABEL_RECEIVER_TO_HOST),
+        }
+    }
+
+    /// Reads 64 hex digits (surrounding whitespace allowed).
+    ///
+    /// Errors: another length, or a character that is not a hex digit.
+    pub fn from_hex(text: &str) -> Result<Psk, KeyError> {
+        let t = text.trim().as_bytes();
+        if t.len() != 2 * KEY_LEN {
+            return Err(KeyError::Length { digits: t.len() });
+        }
+        let mut key = [0u8; KEY_LEN];
+        for (i, pair) in t.chunks_exact(2).enumerate() {
+            let digit = |c: u8, at: usize| match c {
+                b'0'..=b'9' => Ok(c - b'0'),
+                b'a'..=b'f' => Ok(c - b'a' + 10),
+                b'A'..=b'F' => Ok(c - b'A' + 10),
+                _ => Err(KeyError::NotHex { at }),
+            };
+            key[i] = digit(pair[0], 2 * i)? << 4 | digit(pair[1], 2 * i + 1)?;
+        }
+        Ok(Psk(key))
+    }
+
+    /// Writes it as 64 lowercase hex digits into `out`.
+    pub fn write_hex(&self, out: &mut [u8; 2 * KEY_LEN]) {
+        const DIGITS: &[u8; 16] = b"0123456789abcdef";
+        for (i, b) in self.0.iter().enumerate() {
+            out[2 * i] = DIGITS[usize::from(b >> 4)];
+            out[2 * i + 1] = DIGITS[usize::from(b & 0xf)];
+        }
+    }
+}
+
+/// Why text is not a key.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
+pub enum KeyError {
+    /// Not 64 hex digits.
+    #[error("a key is 64 hex digits (32 bytes), this has {digits} characters")]
+    Length {
+        /// Characters found.
+        digits: usize,
+    },
+    /// A character that is not a hex digit.
+    #[error("character {at} of the key is not a hex digit")]
+    NotHex {
+        /// Its position.
+        at: usize,
+    },
+}
 
 /// The kind of a message (byte 5 of the header).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -45,6 +227,10 @@ pub enum MessageType {
     Stop = 3,
     /// Receiver → host: what was applied, the receiver's state and position.
     Status = 4,
+    /// Host → receiver: the host's nonce, asking for a session.
+    Hello = 5,
+    /// Receiver → host: both nonces and the new session's number.
+    Challenge = 6,
 }
 
 impl MessageType {
@@ -55,6 +241,8 @@ impl MessageType {
             2 => Some(MessageType::Heartbeat),
             3 => Some(MessageType::Stop),
             4 => Some(MessageType::Status),
+            5 => Some(MessageType::Hello),
+            6 => Some(MessageType::Challenge),
             _ => None,
         }
     }
@@ -66,21 +254,36 @@ impl MessageType {
             MessageType::Heartbeat => 0,
             MessageType::Stop => 4,
             MessageType::Status => 68,
+            MessageType::Hello => NONCE_LEN,
+            MessageType::Challenge => 2 * NONCE_LEN + 8,
         }
     }
 
-    /// Whole-message bytes of this type (header, payload, CRC).
+    /// Whole-message bytes of this type (header, payload, tag).
     pub const fn wire_len(self) -> usize {
-        HEADER_LEN + self.payload_len() + CRC_LEN
+        HEADER_LEN + self.payload_len() + TAG_LEN
     }
+}
+
+/// Which key seals a message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum KeyClass {
+    /// [`Psk::handshake_key`]: hello, challenge, and a stop of session
+    /// [`NO_SESSION`].
+    Handshake,
+    /// The session's [`SessionKeys::host_to_receiver`]: set-points,
+    /// heartbeats, stops.
+    HostToReceiver,
+    /// The session's [`SessionKeys::receiver_to_host`]: statuses.
+    ReceiverToHost,
 }
 
 /// The header fields a sender chooses (magic, version, type and length
 /// follow from the message).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct Header {
-    /// The sender's session: chosen at start-up, constant while it runs.
-    /// A receiver switches to a new session only when it is not moving.
+    /// The session, which the receiver chose in its challenge
+    /// ([`NO_SESSION`] for a hello and a handshake-keyed stop).
     pub session: u32,
     /// Strictly increasing per sender and session, from 1.
     pub sequence: u64,
@@ -92,7 +295,8 @@ pub struct Header {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[repr(u8)]
 pub enum SetPointKind {
-    /// A Cartesian velocity, m/s, held until the next set-point.
+    /// A Cartesian velocity, m/s, held until the next set-point or until
+    /// the receiver's set-point lifetime runs out, whichever is first.
     Velocity = 0,
     /// A Cartesian displacement of the position set-point, m, applied once.
     DeltaPose = 1,
@@ -132,10 +336,13 @@ pub enum ReceiverState {
     Idle = 0,
     /// Following set-points.
     Running = 1,
-    /// Stopped: no valid set-point or heartbeat within the watchdog period.
+    /// Stopped: no valid message within the watchdog period.
     StoppedByWatchdog = 2,
     /// Stopped by an explicit stop message.
     StoppedByCommand = 3,
+    /// Stopped: the last velocity set-point outlived its lifetime (the
+    /// session is alive; heartbeats alone do not keep a robot moving).
+    SetPointExpired = 4,
 }
 
 /// Receiver → host, after every accepted message and when its state changes.
@@ -155,6 +362,28 @@ pub struct Status {
     pub velocity: [f64; 3],
 }
 
+/// Host → receiver: the start of a handshake.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Hello {
+    /// Fresh random bytes, one per connection attempt.
+    pub host_nonce: [u8; NONCE_LEN],
+}
+
+/// Receiver → host: the answer to a hello. The header's session is the
+/// new session; its keys are [`Psk::session_keys`] of the two nonces.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Challenge {
+    /// The hello's nonce, echoed (the host knows the answer is fresh).
+    pub host_nonce: [u8; NONCE_LEN],
+    /// Fresh random bytes of the receiver (no earlier session's datagram
+    /// is valid in this one).
+    pub receiver_nonce: [u8; NONCE_LEN],
+    /// The receiver's watchdog period, µs.
+    pub watchdog_us: u32,
+    /// The receiver's velocity set-point lifetime, µs.
+    pub lifetime_us: u32,
+}
+
 /// The payload of a message.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Body {
@@ -166,6 +395,10 @@ pub enum Body {
     Stop(StopReason),
     /// A status.
     Status(Status),
+    /// A hello.
+    Hello(Hello),
+    /// A challenge.
+    Challenge(Challenge),
 }
 
 impl Body {
@@ -176,7 +409,24 @@ impl Body {
             Body::Heartbeat => MessageType::Heartbeat,
             Body::Stop(_) => MessageType::Stop,
             Body::Status(_) => MessageType::Status,
+            Body::Hello(_) => MessageType::Hello,
+            Body::Challenge(_) => MessageType::Challenge,
         }
+    }
+}
+
+/// Which key a message of type `ty` in `session` needs, or `None` if that
+/// type cannot have that session (a hello in a session, a set-point
+/// outside one, a challenge without one).
+pub const fn key_class(ty: MessageType, session: u32) -> Option<KeyClass> {
+    match (ty, session) {
+        (MessageType::Hello, NO_SESSION) => Some(KeyClass::Handshake),
+        (MessageType::Stop, NO_SESSION) => Some(KeyClass::Handshake),
+        (MessageType::Challenge, s) if s != NO_SESSION => Some(KeyClass::Handshake),
+        (MessageType::Hello | MessageType::Challenge, _) => None,
+        (_, NO_SESSION) => None,
+        (MessageType::Status, _) => Some(KeyClass::ReceiverToHost),
+        _ => Some(KeyClass::HostToReceiver),
     }
 }
 
@@ -193,7 +443,7 @@ pub struct Message {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 #[non_exhaustive]
 pub enum DecodeError {
-    /// Shorter than a header and a CRC.
+    /// Shorter than a header and a tag.
     #[error("{len} bytes is shorter than the smallest message ({min})")]
     TooShort {
         /// Bytes given.
@@ -208,7 +458,7 @@ pub enum DecodeError {
         found: [u8; 4],
     },
     /// A protocol version this code does not speak.
-    #[error("protocol version {found}, this receiver speaks {VERSION}")]
+    #[error("protocol version {found}, this end speaks {VERSION}")]
     UnsupportedVersion {
         /// The message's version.
         found: u8,
@@ -231,14 +481,19 @@ pub enum DecodeError {
         /// The datagram's size.
         got: usize,
     },
-    /// The CRC does not match the contents.
-    #[error("CRC-32C {found:#010x}, contents give {computed:#010x}")]
-    BadCrc {
-        /// The trailer.
-        found: u32,
-        /// Computed over the message.
-        computed: u32,
+    /// A type that cannot have this session (see [`key_class`]).
+    #[error("{ty:?} cannot have session {session:#x}")]
+    BadSession {
+        /// The message type.
+        ty: MessageType,
+        /// The header's session.
+        session: u32,
     },
+    /// The tag is not the contents' tag under the key given: forged,
+    /// corrupted, or sealed with another key (another session, another
+    /// robot's key).
+    #[error("the tag does not authenticate the message")]
+    BadTag,
     /// A field holds a value outside its domain (a reserved byte not zero,
     /// an unknown enum value).
     #[error("bad {field}: {value}")]
@@ -274,6 +529,14 @@ pub enum EncodeError {
         /// The field.
         field: &'static str,
     },
+    /// A type that cannot have this session (see [`key_class`]).
+    #[error("{ty:?} cannot have session {session:#x}")]
+    BadSession {
+        /// The message type.
+        ty: MessageType,
+        /// The header's session.
+        session: u32,
+    },
 }
 
 fn finite3(v: &[f64; 3]) -> bool {
@@ -302,6 +565,12 @@ fn u64_at(b: &[u8], at: usize) -> u64 {
     u64::from_le_bytes(a)
 }
 
+fn nonce_at(b: &[u8], at: usize) -> [u8; NONCE_LEN] {
+    let mut a = [0u8; NONCE_LEN];
+    a.copy_from_slice(&b[at..at + NONCE_LEN]);
+    a
+}
+
 fn f64s_at(b: &[u8], at: usize, field: &'static str) -> Result<[f64; 3], DecodeError> {
     let v = [
         f64::from_bits(u64_at(b, at)),
@@ -325,126 +594,49 @@ fn zero(b: &[u8], field: &'static str) -> Result<(), DecodeError> {
     }
 }
 
-impl Message {
-    /// A message of `body` with `header`.
-    pub const fn new(header: Header, body: Body) -> Self {
-        Message { header, body }
+/// A datagram whose structure is a message's, its tag not yet checked.
+/// Nothing in it is trustworthy but its size: [`Sealed::session`] and
+/// [`Sealed::key_class`] only choose the key to verify with.
+#[derive(Debug, Clone, Copy)]
+pub struct Sealed<'a> {
+    bytes: &'a [u8],
+    ty: MessageType,
+    key_class: KeyClass,
+}
+
+impl<'a> Sealed<'a> {
+    /// Its type.
+    pub fn message_type(&self) -> MessageType {
+        self.ty
     }
 
-    /// Its length on the wire, bytes.
-    pub const fn encoded_len(&self) -> usize {
-        self.body.message_type().wire_len()
+    /// The session it claims (unauthenticated).
+    pub fn session(&self) -> u32 {
+        u32_at(self.bytes, 8)
     }
 
-    /// Writes the message into the start of `out`; returns its length.
+    /// The key it needs.
+    pub fn key_class(&self) -> KeyClass {
+        self.key_class
+    }
+
+    /// Checks the tag under `key` (constant time), then the fields.
     ///
-    /// Errors: `out` is too small; a set-point or status holds a
-    /// non-finite number.
-    pub fn encode(&self, out: &mut [u8]) -> Result<usize, EncodeError> {
-        let ty = self.body.message_type();
-        let len = ty.wire_len();
-        if out.len() < len {
-            return Err(EncodeError::BufferTooSmall {
-                needed: len,
-                available: out.len(),
-            });
-        }
-        match &self.body {
-            Body::SetPoint(sp) if !finite3(&sp.value) => {
-                return Err(EncodeError::NonFinite {
-                    field: "set-point value",
-                });
-            }
-            Body::Status(st) if !finite3(&st.position) => {
-                return Err(EncodeError::NonFinite {
-                    field: "status position",
-                });
-            }
-            Body::Status(st) if !finite3(&st.velocity) => {
-                return Err(EncodeError::NonFinite {
-                    field: "status velocity",
-                });
-            }
-            _ => {}
-        }
-        let out = &mut out[..len];
-        out.fill(0);
-        out[0..4].copy_from_slice(&MAGIC);
-        out[4] = VERSION;
-        out[5] = ty as u8;
-        // Every length fits: the largest message is 100 bytes.
-        out[6..8].copy_from_slice(&(len as u16).to_le_bytes());
-        out[8..12].copy_from_slice(&self.header.session.to_le_bytes());
-        out[12..20].copy_from_slice(&self.header.sequence.to_le_bytes());
-        out[20..28].copy_from_slice(&self.header.timestamp_ns.to_le_bytes());
-        let p = &mut out[HEADER_LEN..len - CRC_LEN];
-        match &self.body {
-            Body::SetPoint(sp) => {
-                p[0] = sp.kind as u8;
-                put_f64s(&mut p[4..28], &sp.value);
-            }
-            Body::Heartbeat => {}
-            Body::Stop(reason) => p[0] = *reason as u8,
-            Body::Status(st) => {
-                p[0..8].copy_from_slice(&st.applied_sequence.to_le_bytes());
-                p[8] = st.state as u8;
-                p[12..16].copy_from_slice(&st.watchdog_us.to_le_bytes());
-                p[16..20].copy_from_slice(&st.rejected.to_le_bytes());
-                put_f64s(&mut p[20..44], &st.position);
-                put_f64s(&mut p[44..68], &st.velocity);
-            }
-        }
-        let crc = CRC.checksum(&out[..len - CRC_LEN]);
-        out[len - CRC_LEN..].copy_from_slice(&crc.to_le_bytes());
-        Ok(len)
-    }
-
-    /// Reads one message from a whole datagram.
-    ///
-    /// Checks, in this order: length at least a header and CRC, magic,
-    /// version, type, length field and datagram size against the type's
-    /// fixed size, CRC, then the payload's fields (reserved bytes zero,
-    /// known enum values, finite numbers).
-    pub fn decode(bytes: &[u8]) -> Result<Message, DecodeError> {
-        let min = HEADER_LEN + CRC_LEN;
-        if bytes.len() < min {
-            return Err(DecodeError::TooShort {
-                len: bytes.len(),
-                min,
-            });
-        }
-        if bytes[0..4] != MAGIC {
-            return Err(DecodeError::BadMagic {
-                found: [bytes[0], bytes[1], bytes[2], bytes[3]],
-            });
-        }
-        if bytes[4] != VERSION {
-            return Err(DecodeError::UnsupportedVersion { found: bytes[4] });
-        }
-        let ty =
-            MessageType::from_byte(bytes[5]).ok_or(DecodeError::UnknownType { found: bytes[5] })?;
-        let field = usize::from(u16_at(bytes, 6));
-        let len = ty.wire_len();
-        if field != len || bytes.len() != len {
-            return Err(DecodeError::BadLength {
-                ty,
-                expected: len,
-                field,
-                got: bytes.len(),
-            });
-        }
-        let found = u32_at(bytes, len - CRC_LEN);
-        let computed = CRC.checksum(&bytes[..len - CRC_LEN]);
-        if found != computed {
-            return Err(DecodeError::BadCrc { found, computed });
+    /// Errors: [`DecodeError::BadTag`]; then a reserved byte not zero, an
+    /// unknown enum value or a non-finite number.
+    pub fn verify(&self, key: &MacKey) -> Result<Message, DecodeError> {
+        let bytes = self.bytes;
+        let len = bytes.len();
+        if !key.verify(&bytes[..len - TAG_LEN], &bytes[len - TAG_LEN..]) {
+            return Err(DecodeError::BadTag);
         }
         let header = Header {
             session: u32_at(bytes, 8),
             sequence: u64_at(bytes, 12),
             timestamp_ns: u64_at(bytes, 20),
         };
-        let p = &bytes[HEADER_LEN..len - CRC_LEN];
-        let body = match ty {
+        let p = &bytes[HEADER_LEN..len - TAG_LEN];
+        let body = match self.ty {
             MessageType::SetPoint => {
                 let kind = match p[0] {
                     0 => SetPointKind::Velocity,
@@ -484,6 +676,7 @@ impl Message {
                     1 => ReceiverState::Running,
                     2 => ReceiverState::StoppedByWatchdog,
                     3 => ReceiverState::StoppedByCommand,
+                    4 => ReceiverState::SetPointExpired,
                     s => {
                         return Err(DecodeError::BadField {
                             field: "receiver state",
@@ -501,14 +694,171 @@ impl Message {
                     velocity: f64s_at(p, 44, "status velocity")?,
                 })
             }
+            MessageType::Hello => Body::Hello(Hello {
+                host_nonce: nonce_at(p, 0),
+            }),
+            MessageType::Challenge => Body::Challenge(Challenge {
+                host_nonce: nonce_at(p, 0),
+                receiver_nonce: nonce_at(p, NONCE_LEN),
+                watchdog_us: u32_at(p, 2 * NONCE_LEN),
+                lifetime_us: u32_at(p, 2 * NONCE_LEN + 4),
+            }),
         };
         Ok(Message { header, body })
+    }
+}
+
+impl Message {
+    /// A message of `body` with `header`.
+    pub const fn new(header: Header, body: Body) -> Self {
+        Message { header, body }
+    }
+
+    /// Its length on the wire, bytes.
+    pub const fn encoded_len(&self) -> usize {
+        self.body.message_type().wire_len()
+    }
+
+    /// The key it must be sealed with.
+    ///
+    /// Errors: its type cannot have its session (see [`key_class`]).
+    pub fn key_class(&self) -> Result<KeyClass, EncodeError> {
+        let ty = self.body.message_type();
+        key_class(ty, self.header.session).ok_or(EncodeError::BadSession {
+            ty,
+            session: self.header.session,
+        })
+    }
+
+    /// Writes the message, sealed with `key`, into the start of `out`;
+    /// returns its length. The caller picks `key` by
+    /// [`Message::key_class`].
+    ///
+    /// Errors: `out` is too small; a set-point or status holds a
+    /// non-finite number; the type cannot have this session.
+    pub fn encode(&self, key: &MacKey, out: &mut [u8]) -> Result<usize, EncodeError> {
+        let ty = self.body.message_type();
+        let len = ty.wire_len();
+        if out.len() < len {
+            return Err(EncodeError::BufferTooSmall {
+                needed: len,
+                available: out.len(),
+            });
+        }
+        self.key_class()?;
+        match &self.body {
+            Body::SetPoint(sp) if !finite3(&sp.value) => {
+                return Err(EncodeError::NonFinite {
+                    field: "set-point value",
+                });
+            }
+            Body::Status(st) if !finite3(&st.position) => {
+                return Err(EncodeError::NonFinite {
+                    field: "status position",
+                });
+            }
+            Body::Status(st) if !finite3(&st.velocity) => {
+                return Err(EncodeError::NonFinite {
+                    field: "status velocity",
+                });
+            }
+            _ => {}
+        }
+        let out = &mut out[..len];
+        out.fill(0);
+        out[0..4].copy_from_slice(&MAGIC);
+        out[4] = VERSION;
+        out[5] = ty as u8;
+        // Every length fits: the largest message is 112 bytes.
+        out[6..8].copy_from_slice(&(len as u16).to_le_bytes());
+        out[8..12].copy_from_slice(&self.header.session.to_le_bytes());
+        out[12..20].copy_from_slice(&self.header.sequence.to_le_bytes());
+        out[20..28].copy_from_slice(&self.header.timestamp_ns.to_le_bytes());
+        let p = &mut out[HEADER_LEN..len - TAG_LEN];
+        match &self.body {
+            Body::SetPoint(sp) => {
+                p[0] = sp.kind as u8;
+                put_f64s(&mut p[4..28], &sp.value);
+            }
+            Body::Heartbeat => {}
+            Body::Stop(reason) => p[0] = *reason as u8,
+            Body::Status(st) => {
+                p[0..8].copy_from_slice(&st.applied_sequence.to_le_bytes());
+                p[8] = st.state as u8;
+                p[12..16].copy_from_slice(&st.watchdog_us.to_le_bytes());
+                p[16..20].copy_from_slice(&st.rejected.to_le_bytes());
+                put_f64s(&mut p[20..44], &st.position);
+                put_f64s(&mut p[44..68], &st.velocity);
+            }
+            Body::Hello(h) => p.copy_from_slice(&h.host_nonce),
+            Body::Challenge(c) => {
+                p[..NONCE_LEN].copy_from_slice(&c.host_nonce);
+                p[NONCE_LEN..2 * NONCE_LEN].copy_from_slice(&c.receiver_nonce);
+                p[2 * NONCE_LEN..2 * NONCE_LEN + 4].copy_from_slice(&c.watchdog_us.to_le_bytes());
+                p[2 * NONCE_LEN + 4..].copy_from_slice(&c.lifetime_us.to_le_bytes());
+            }
+        }
+        let tag = key.tag(&out[..len - TAG_LEN]);
+        out[len - TAG_LEN..].copy_from_slice(&tag);
+        Ok(len)
+    }
+
+    /// Checks a whole datagram's structure, in this order: at least a
+    /// header and a tag, magic, version, type, length field and datagram
+    /// size against the type's fixed size, the type's session rule. The
+    /// tag and the fields are [`Sealed::verify`]'s.
+    pub fn open(bytes: &[u8]) -> Result<Sealed<'_>, DecodeError> {
+        let min = HEADER_LEN + TAG_LEN;
+        if bytes.len() < min {
+            return Err(DecodeError::TooShort {
+                len: bytes.len(),
+                min,
+            });
+        }
+        if bytes[0..4] != MAGIC {
+            return Err(DecodeError::BadMagic {
+                found: [bytes[0], bytes[1], bytes[2], bytes[3]],
+            });
+        }
+        if bytes[4] != VERSION {
+            return Err(DecodeError::UnsupportedVersion { found: bytes[4] });
+        }
+        let ty =
+            MessageType::from_byte(bytes[5]).ok_or(DecodeError::UnknownType { found: bytes[5] })?;
+        let field = usize::from(u16_at(bytes, 6));
+        let len = ty.wire_len();
+        if field != len || bytes.len() != len {
+            return Err(DecodeError::BadLength {
+                ty,
+                expected: len,
+                field,
+                got: bytes.len(),
+            });
+        }
+        let session = u32_at(bytes, 8);
+        let key_class = key_class(ty, session).ok_or(DecodeError::BadSession { ty, session })?;
+        Ok(Sealed {
+            bytes,
+            ty,
+            key_class,
+        })
+    }
+
+    /// [`Message::open`] then [`Sealed::verify`] with `key`.
+    pub fn decode(bytes: &[u8], key: &MacKey) -> Result<Message, DecodeError> {
+        Message::open(bytes)?.verify(key)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    const PSK: Psk = Psk::new([0x42; KEY_LEN]);
+
+    fn keys() -> SessionKeys {
+        PSK.session_keys(&[1; NONCE_LEN], &[2; NONCE_LEN], 7)
+    }
 
     fn header() -> Header {
         Header {
@@ -518,104 +868,207 @@ mod tests {
         }
     }
 
+    fn key_for(m: &Message) -> MacKey {
+        match m.key_class().unwrap() {
+            KeyClass::Handshake => PSK.handshake_key(),
+            KeyClass::HostToReceiver => keys().host_to_receiver,
+            KeyClass::ReceiverToHost => keys().receiver_to_host,
+        }
+    }
+
     fn encode(m: &Message) -> ([u8; MAX_MESSAGE_LEN], usize) {
         let mut buf = [0u8; MAX_MESSAGE_LEN];
-        let n = m.encode(&mut buf).unwrap();
+        let n = m.encode(&key_for(m), &mut buf).unwrap();
         (buf, n)
     }
 
-    #[test]
-    fn crc_is_crc32c() {
-        assert_eq!(CRC.checksum(b"123456789"), 0xE306_9283);
-    }
-
-    #[test]
-    fn every_type_round_trips_at_its_length() {
-        let bodies = [
-            Body::SetPoint(SetPoint {
-                kind: SetPointKind::DeltaPose,
-                value: [1e-4, -2.5e-4, 0.0],
-            }),
-            Body::Heartbeat,
-            Body::Stop(StopReason::Shutdown),
-            Body::Status(Status {
-                applied_sequence: 41,
-                state: ReceiverState::StoppedByWatchdog,
-                watchdog_us: 50_000,
-                rejected: 3,
-                position: [0.1, 0.2, 0.3],
-                velocity: [-0.0, 0.0, 1e-9],
-            }),
-        ];
-        for body in bodies {
-            let m = Message::new(header(), body);
-            let (buf, n) = encode(&m);
-            assert_eq!(n, body.message_type().wire_len());
-            let back = Message::decode(&buf[..n]).unwrap();
-            assert_eq!(back, m);
-            let (again, n2) = encode(&back);
-            assert_eq!(buf[..n], again[..n2]);
-        }
-        assert_eq!(MessageType::SetPoint.wire_len(), 60);
-        assert_eq!(MessageType::Heartbeat.wire_len(), 32);
-        assert_eq!(MessageType::Stop.wire_len(), 36);
-        assert_eq!(MAX_MESSAGE_LEN, 100);
-    }
-
-    #[test]
-    fn every_single_bit_flip_is_refused() {
-        let m = Message::new(
+    fn set_point() -> Message {
+        Message::new(
             header(),
             Body::SetPoint(SetPoint {
                 kind: SetPointKind::Velocity,
                 value: [0.01, 0.02, -0.03],
             }),
-        );
+        )
+    }
+
+    #[test]
+    fn keying_with_the_padded_block_is_keying_with_the_key() {
+        // RFC 2104: a key shorter than the block is zero-padded to it.
+        let key = [0x5a; 32];
+        let mut reference = <HmacSha256 as KeyInit>::new_from_slice(&key).unwrap();
+        reference.update(b"libtactile");
+        let reference: [u8; 32] = reference.finalize().into_bytes().into();
+        assert_eq!(hmac(&key, &[b"lib", b"tactile"]), reference);
+    }
+
+    #[test]
+    fn every_type_round_trips_at_its_length() {
+        let sess = |body| Message::new(header(), body);
+        let outside = |body| {
+            Message::new(
+                Header {
+                    session: NO_SESSION,
+                    ..header()
+                },
+                body,
+            )
+        };
+        let messages = [
+            sess(Body::SetPoint(SetPoint {
+                kind: SetPointKind::DeltaPose,
+                value: [1e-4, -2.5e-4, 0.0],
+            })),
+            sess(Body::Heartbeat),
+            sess(Body::Stop(StopReason::Shutdown)),
+            outside(Body::Stop(StopReason::Fault)),
+            sess(Body::Status(Status {
+                applied_sequence: 41,
+                state: ReceiverState::SetPointExpired,
+                watchdog_us: 50_000,
+                rejected: 3,
+                position: [0.1, 0.2, 0.3],
+                velocity: [-0.0, 0.0, 1e-9],
+            })),
+            outside(Body::Hello(Hello {
+                host_nonce: [9; NONCE_LEN],
+            })),
+            sess(Body::Challenge(Challenge {
+                host_nonce: [9; NONCE_LEN],
+                receiver_nonce: [3; NONCE_LEN],
+                watchdog_us: 50_000,
+                lifetime_us: 40_000,
+            })),
+        ];
+        for m in messages {
+            let (buf, n) = encode(&m);
+            assert_eq!(n, m.body.message_type().wire_len());
+            let back = Message::decode(&buf[..n], &key_for(&m)).unwrap();
+            assert_eq!(back, m);
+            let (again, n2) = encode(&back);
+            assert_eq!(buf[..n], again[..n2]);
+        }
+        assert_eq!(MessageType::SetPoint.wire_len(), 72);
+        assert_eq!(MessageType::Heartbeat.wire_len(), 44);
+        assert_eq!(MessageType::Stop.wire_len(), 48);
+        assert_eq!(MessageType::Hello.wire_len(), 60);
+        assert_eq!(MessageType::Challenge.wire_len(), 84);
+        assert_eq!(MAX_MESSAGE_LEN, 112);
+    }
+
+    #[test]
+    fn every_single_bit_flip_is_refused() {
+        let m = set_point();
         let (buf, n) = encode(&m);
+        let key = key_for(&m);
         for bit in 0..n * 8 {
             let mut b = buf;
             b[bit / 8] ^= 1 << (bit % 8);
-            assert!(Message::decode(&b[..n]).is_err(), "bit {bit} accepted");
+            assert!(
+                Message::decode(&b[..n], &key).is_err(),
+                "bit {bit} accepted"
+            );
         }
+    }
+
+    #[test]
+    fn a_message_under_another_key_is_refused() {
+        let m = set_point();
+        let (buf, n) = encode(&m);
+        let wrong = [
+            // The other direction of the same session (a reflected message).
+            keys().receiver_to_host,
+            // Another session of the same key: other nonces, same number.
+            PSK.session_keys(&[1; NONCE_LEN], &[5; NONCE_LEN], 7)
+                .host_to_receiver,
+            // Another robot's key.
+            Psk::new([0x43; KEY_LEN])
+                .session_keys(&[1; NONCE_LEN], &[2; NONCE_LEN], 7)
+                .host_to_receiver,
+            PSK.handshake_key(),
+        ];
+        for key in wrong {
+            assert_eq!(Message::decode(&buf[..n], &key), Err(DecodeError::BadTag));
+        }
+        assert!(Message::decode(&buf[..n], &keys().host_to_receiver).is_ok());
+    }
+
+    #[test]
+    fn each_type_has_its_key_and_session_rule() {
+        use KeyClass::*;
+        use MessageType::*;
+        assert_eq!(key_class(Hello, NO_SESSION), Some(Handshake));
+        assert_eq!(key_class(Hello, 7), None);
+        assert_eq!(key_class(Challenge, 7), Some(Handshake));
+        assert_eq!(key_class(Challenge, NO_SESSION), None);
+        assert_eq!(key_class(Stop, NO_SESSION), Some(Handshake));
+        assert_eq!(key_class(Stop, 7), Some(HostToReceiver));
+        assert_eq!(key_class(SetPoint, 7), Some(HostToReceiver));
+        assert_eq!(key_class(SetPoint, NO_SESSION), None);
+        assert_eq!(key_class(Heartbeat, NO_SESSION), None);
+        assert_eq!(key_class(Status, 7), Some(ReceiverToHost));
+        assert_eq!(key_class(Status, NO_SESSION), None);
+        let m = Message::new(
+            Header {
+                session: NO_SESSION,
+                ..header()
+            },
+            Body::Heartbeat,
+        );
+        let mut buf = [0u8; MAX_MESSAGE_LEN];
+        assert_eq!(
+            m.encode(&PSK.handshake_key(), &mut buf),
+            Err(EncodeError::BadSession {
+                ty: MessageType::Heartbeat,
+                session: 0
+            })
+        );
     }
 
     #[test]
     fn refusals_are_typed() {
         let m = Message::new(header(), Body::Heartbeat);
         let (buf, n) = encode(&m);
+        let key = key_for(&m);
         assert!(matches!(
-            Message::decode(&buf[..10]),
+            Message::decode(&buf[..10], &key),
             Err(DecodeError::TooShort { len: 10, .. })
         ));
         let mut b = buf;
         b[0] = b'X';
         assert!(matches!(
-            Message::decode(&b[..n]),
+            Message::decode(&b[..n], &key),
             Err(DecodeError::BadMagic { .. })
         ));
         let mut b = buf;
-        b[4] = 2;
+        b[4] = 1;
         assert_eq!(
-            Message::decode(&b[..n]),
-            Err(DecodeError::UnsupportedVersion { found: 2 })
+            Message::decode(&b[..n], &key),
+            Err(DecodeError::UnsupportedVersion { found: 1 })
         );
         let mut b = buf;
         b[5] = 9;
         assert_eq!(
-            Message::decode(&b[..n]),
+            Message::decode(&b[..n], &key),
             Err(DecodeError::UnknownType { found: 9 })
         );
         // One byte too many: the datagram must be exactly the message.
         assert!(matches!(
-            Message::decode(&buf[..n + 1]),
-            Err(DecodeError::BadLength { got: 33, .. })
+            Message::decode(&buf[..n + 1], &key),
+            Err(DecodeError::BadLength { got: 45, .. })
         ));
         let mut b = buf;
+        b[8..12].copy_from_slice(&0u32.to_le_bytes());
+        assert_eq!(
+            Message::decode(&b[..n], &key),
+            Err(DecodeError::BadSession {
+                ty: MessageType::Heartbeat,
+                session: 0
+            })
+        );
+        let mut b = buf;
         b[n - 1] ^= 0xff;
-        assert!(matches!(
-            Message::decode(&b[..n]),
-            Err(DecodeError::BadCrc { .. })
-        ));
+        assert_eq!(Message::decode(&b[..n], &key), Err(DecodeError::BadTag));
     }
 
     #[test]
@@ -627,24 +1080,25 @@ mod tests {
                 value: [0.0, f64::NAN, 0.0],
             }),
         );
+        let key = key_for(&m);
         let mut buf = [0u8; MAX_MESSAGE_LEN];
         assert_eq!(
-            m.encode(&mut buf),
+            m.encode(&key, &mut buf),
             Err(EncodeError::NonFinite {
                 field: "set-point value"
             })
         );
-        // Hand-build the same bytes with a valid CRC: decode refuses them.
+        // Hand-build the same bytes with a valid tag: decode refuses them.
         m.body = Body::SetPoint(SetPoint {
             kind: SetPointKind::Velocity,
             value: [0.0, 1.0, 0.0],
         });
-        let n = m.encode(&mut buf).unwrap();
+        let n = m.encode(&key, &mut buf).unwrap();
         buf[HEADER_LEN + 12..HEADER_LEN + 20].copy_from_slice(&f64::INFINITY.to_le_bytes());
-        let crc = CRC.checksum(&buf[..n - CRC_LEN]);
-        buf[n - CRC_LEN..n].copy_from_slice(&crc.to_le_bytes());
+        let tag = key.tag(&buf[..n - TAG_LEN]);
+        buf[n - TAG_LEN..n].copy_from_slice(&tag);
         assert_eq!(
-            Message::decode(&buf[..n]),
+            Message::decode(&buf[..n], &key),
             Err(DecodeError::NonFinite {
                 field: "set-point value"
             })
@@ -654,13 +1108,50 @@ mod tests {
     #[test]
     fn a_small_buffer_is_an_error_not_a_panic() {
         let m = Message::new(header(), Body::Heartbeat);
-        let mut small = [0u8; 31];
+        let mut small = [0u8; 43];
         assert_eq!(
-            m.encode(&mut small),
+            m.encode(&key_for(&m), &mut small),
             Err(EncodeError::BufferTooSmall {
-                needed: 32,
-                available: 31
+                needed: 44,
+                available: 43
             })
         );
+    }
+
+    #[test]
+    fn keys_read_and_write_as_hex_and_never_print() {
+        let text = "000102030405060708090a0b0c0d0e0f101112131415161718191a1b1c1d1e1F\n";
+        let key = Psk::from_hex(text).unwrap();
+        assert_eq!(key.bytes()[31], 0x1f);
+        let mut out = [0u8; 64];
+        key.write_hex(&mut out);
+        assert_eq!(&out[..], text.trim().to_ascii_lowercase().as_bytes());
+        assert_eq!(Psk::from_hex("abc"), Err(KeyError::Length { digits: 3 }));
+        let mut bad = [b'0'; 64];
+        bad[17] = b'g';
+        assert_eq!(
+            Psk::from_hex(core::str::from_utf8(&bad).unwrap()),
+            Err(KeyError::NotHex { at: 17 })
+        );
+        let mut s = [0u8; 16];
+        let shown = {
+            use core::fmt::Write;
+            struct Buf<'a>(&'a mut [u8], usize);
+            impl Write for Buf<'_> {
+                fn write_str(&mut self, t: &str) -> core::fmt::Result {
+                    let end = self.1 + t.len();
+                    self.0
+                        .get_mut(self.1..end)
+                        .ok_or(core::fmt::Error)?
+                        .copy_from_slice(t.as_bytes());
+                    self.1 = end;
+                    Ok(())
+                }
+            }
+            let mut b = Buf(&mut s, 0);
+            write!(b, "{key:?}").unwrap();
+            b.1
+        };
+        assert_eq!(&s[..shown], b"Psk(..)");
     }
 }

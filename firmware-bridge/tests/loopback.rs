@@ -21,8 +21,11 @@ fn loopback() -> SocketAddr {
     "127.0.0.1:0".parse().unwrap()
 }
 
+/// The robot's key, on both ends.
+const KEY: Psk = Psk::new([0x5c; KEY_LEN]);
+
 fn receiver(allow: Option<SocketAddr>) -> ReceiverHandle {
-    let mut c = ReceiverConfig::new(loopback());
+    let mut c = ReceiverConfig::new(loopback(), KEY);
     c.record = 100_000;
     if let Some(a) = allow {
         c.allow = vec![a];
@@ -31,7 +34,7 @@ fn receiver(allow: Option<SocketAddr>) -> ReceiverHandle {
 }
 
 fn host(peer: SocketAddr) -> BridgeHost {
-    BridgeHost::bind(HostConfig::new(peer)).expect("host on loopback")
+    BridgeHost::bind(HostConfig::new(peer, KEY)).expect("host on loopback")
 }
 
 /// The set-point of tick `k`: every tick a different value.
@@ -92,7 +95,7 @@ fn normal_streaming_applies_every_set_point_and_reports_position() {
     let rx = receiver(None);
     let mut host = host(rx.local_addr());
     assert_eq!(host.link().tos().unwrap(), 0xB8, "DSCP EF");
-    host.wait_for_status(Duration::from_secs(2), Duration::from_millis(10))
+    host.connect(Duration::from_secs(2), Duration::from_millis(10))
         .expect("handshake");
     assert_eq!(host.link_state(), LinkState::Up);
     let sent = stream(&mut host, 200, Duration::from_millis(2), velocity);
@@ -141,7 +144,7 @@ fn loss_duplication_reordering_and_corruption_never_apply_a_bad_set_point() {
     let rx_probe = receiver(None);
     let relay = Relay::spawn(rx_probe.local_addr(), faults, faults, 7).unwrap();
     let mut host = host(relay.host_side());
-    host.wait_for_status(Duration::from_secs(2), Duration::from_millis(10))
+    host.connect(Duration::from_secs(2), Duration::from_millis(10))
         .expect("handshake through the relay");
     let sent = stream(&mut host, 1000, Duration::from_millis(1), velocity);
     std::thread::sleep(Duration::from_millis(10));
@@ -155,17 +158,18 @@ fn loss_duplication_reordering_and_corruption_never_apply_a_bad_set_point() {
         host.counters()
     );
     assert!(r.dropped > 50 && r.duplicated > 50 && r.delayed > 50 && r.corrupted > 50);
-    // Every corrupted datagram that arrived was refused by its CRC or its
-    // format. A receiver thread descheduled long enough (a busy host) loses
-    // a few datagrams in its small socket buffer; those are counted apart.
+    // Every corrupted datagram that arrived was refused by its tag, its
+    // format, or (a bit of its session flipped) as of no known session. A
+    // receiver thread descheduled long enough (a busy host) loses a few
+    // datagrams in its small socket buffer; those are counted apart.
     let lost = r.forwarded.saturating_sub(c.received);
     eprintln!("{lost} datagrams lost in the receiver's socket buffer");
-    let refused = c.rejected_crc + c.rejected_format;
+    let refused = c.rejected_tag + c.rejected_format + c.rejected_session;
     assert!(
         refused <= r.corrupted && refused + lost >= r.corrupted,
         "{c:?} {r:?}"
     );
-    assert!(c.rejected_crc > 0);
+    assert!(c.rejected_tag > 0);
     // Each duplicate refused by its sequence (unless lost); delayed ones
     // mostly too.
     assert!(c.rejected_sequence + lost >= r.duplicated, "{c:?} {r:?}");
@@ -173,7 +177,7 @@ fn loss_duplication_reordering_and_corruption_never_apply_a_bad_set_point() {
     // Everything that arrived is accounted for.
     assert_eq!(
         c.received,
-        c.applied + c.heartbeats + c.stops + c.rejected()
+        c.applied + c.heartbeats + c.stops + c.challenges + c.rejected()
     );
     assert_eq!(c.applied as usize, applied.len());
     assert!(applied.len() > 600, "{} applied", applied.len());
@@ -190,7 +194,7 @@ fn a_stalled_network_delivers_old_set_points_that_are_refused() {
     let rx = receiver(None);
     let relay = Relay::spawn(rx.local_addr(), Faults::default(), Faults::default(), 1).unwrap();
     let mut host = host(relay.host_side());
-    host.wait_for_status(Duration::from_secs(2), Duration::from_millis(10))
+    host.connect(Duration::from_secs(2), Duration::from_millis(10))
         .unwrap();
     let mut sent = stream(&mut host, 20, Duration::from_millis(2), velocity);
     // 60 ms of set-points queue up in the network, then arrive at once.
@@ -219,7 +223,7 @@ fn the_receiver_stops_within_its_watchdog_when_the_host_goes_silent() {
     let rx = receiver(None);
     let relay = Relay::spawn(rx.local_addr(), Faults::default(), Faults::default(), 2).unwrap();
     let mut host = host(relay.host_side());
-    host.wait_for_status(Duration::from_secs(2), Duration::from_millis(10))
+    host.connect(Duration::from_secs(2), Duration::from_millis(10))
         .unwrap();
     stream(&mut host, 100, Duration::from_millis(2), velocity);
     let mut transitions = vec![host.link_state()];
@@ -294,7 +298,7 @@ fn a_stop_is_obeyed_through_a_lossy_link() {
     };
     let relay = Relay::spawn(rx.local_addr(), faults, Faults::default(), 3).unwrap();
     let mut host = host(relay.host_side());
-    host.wait_for_status(Duration::from_secs(2), Duration::from_millis(10))
+    host.connect(Duration::from_secs(2), Duration::from_millis(10))
         .unwrap();
     stream(&mut host, 50, Duration::from_millis(2), velocity);
     let t = monotonic_ns();
@@ -320,22 +324,25 @@ fn packets_from_peers_not_on_the_allow_list_are_ignored_and_counted() {
     let rx_addr = probe.local_addr().unwrap();
     drop(probe);
     let relay = Relay::spawn(rx_addr, Faults::default(), Faults::default(), 4).unwrap();
-    let mut c = ReceiverConfig::new(rx_addr);
+    let mut c = ReceiverConfig::new(rx_addr, KEY);
     c.allow = vec![relay.receiver_side()];
     c.record = 1000;
     let rx = ReceiverHandle::spawn(c).expect("rebind the probed port");
     let mut host = host(relay.host_side());
-    host.wait_for_status(Duration::from_secs(2), Duration::from_millis(10))
+    host.connect(Duration::from_secs(2), Duration::from_millis(10))
         .unwrap();
     let sent = stream(&mut host, 20, Duration::from_millis(2), velocity);
 
-    // A stranger on loopback sends well-formed set-points and statuses.
+    // A stranger on loopback sends well-formed set-points and statuses of
+    // the host's session (sealed with a key of its own: it has not ours).
     let stranger = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let session = host.session().unwrap();
+    let forged = Psk::new([0x99; KEY_LEN]).session_keys(&[0; 16], &[0; 16], session);
     let mut buf = [0u8; MAX_MESSAGE_LEN];
     for k in 1..=10u64 {
         let sp = Message::new(
             Header {
-                session: 99,
+                session,
                 sequence: k,
                 timestamp_ns: monotonic_ns(),
             },
@@ -344,11 +351,11 @@ fn packets_from_peers_not_on_the_allow_list_are_ignored_and_counted() {
                 value: [-0.4, 0.0, 0.0],
             }),
         );
-        let n = sp.encode(&mut buf).unwrap();
+        let n = sp.encode(&forged.host_to_receiver, &mut buf).unwrap();
         stranger.send_to(&buf[..n], rx.local_addr()).unwrap();
         let st = Message::new(
             Header {
-                session: 99,
+                session,
                 sequence: 1_000_000 + k,
                 timestamp_ns: monotonic_ns(),
             },
@@ -361,7 +368,7 @@ fn packets_from_peers_not_on_the_allow_list_are_ignored_and_counted() {
                 velocity: [0.0; 3],
             }),
         );
-        let n = st.encode(&mut buf).unwrap();
+        let n = st.encode(&forged.receiver_to_host, &mut buf).unwrap();
         stranger.send_to(&buf[..n], host.local_addr()).unwrap();
         // Read as a control loop would (the small buffer holds a few only).
         std::thread::sleep(Duration::from_millis(1));
@@ -379,5 +386,180 @@ fn packets_from_peers_not_on_the_allow_list_are_ignored_and_counted() {
     assert!(
         snap.position[0] > 0.0,
         "never moved by the stranger's -0.4 m/s"
+    );
+}
+
+/// How late (ms) a deadline on the receiver's thread may be met here now:
+/// its 1 ms tick and the scheduler's wake-up latency as measured now (4x,
+/// plus 2 ms: it varies).
+fn lateness_ms() -> f64 {
+    let latency_ms = wake_latency(50, Duration::from_millis(1)).as_secs_f64() * 1e3;
+    eprintln!("this host wakes a sleeping thread up to {latency_ms:.2} ms late");
+    1.0 + 4.0 * latency_ms + 2.0
+}
+
+#[test]
+fn a_host_that_only_sends_heartbeats_stops_the_robot_within_the_set_point_lifetime() {
+    let rx = receiver(None);
+    let mut host = host(rx.local_addr());
+    let first = host
+        .connect(Duration::from_secs(2), Duration::from_millis(10))
+        .unwrap();
+    assert_eq!(first.status.watchdog_us, 50_000);
+    assert_eq!(
+        host.receiver_timing(),
+        Some((Duration::from_millis(50), Duration::from_millis(50)))
+    );
+    stream(&mut host, 20, Duration::from_millis(2), velocity);
+    // The control thread dies; its heartbeat thread carries on every 5 ms
+    // for 300 ms (version 1 kept the robot moving as long as it did).
+    let end = monotonic_ns() + 300_000_000;
+    while monotonic_ns() < end {
+        host.send_heartbeat().unwrap();
+        host.poll().unwrap();
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    host.poll().unwrap();
+    let late_ms = lateness_ms();
+    let snap = rx.shutdown();
+    let last_set_point = host.last_set_point().unwrap().0.timestamp_ns;
+    let expired_ms = (snap.expired_ns - last_set_point) as f64 * 1e-6;
+    eprintln!("stopped {expired_ms:.2} ms after the last set-point was sent");
+    assert_eq!(snap.state, ReceiverState::SetPointExpired);
+    assert_eq!(snap.velocity, [0.0; 3]);
+    assert_eq!(
+        snap.counters.watchdog_trips, 0,
+        "the heartbeats kept it alive"
+    );
+    assert_eq!(snap.counters.expiries, 1);
+    assert!(snap.counters.heartbeats >= 20, "{:?}", snap.counters);
+    // Never before the lifetime counted from the set-point's arrival (after
+    // its sending); late by at most the receiver's lateness.
+    assert!(
+        expired_ms > 50.0 && expired_ms < 50.0 + late_ms,
+        "expired {expired_ms} ms after sending (allowed 50-{} ms)",
+        50.0 + late_ms
+    );
+    assert_eq!(
+        host.latest().unwrap().status.state,
+        ReceiverState::SetPointExpired
+    );
+}
+
+#[test]
+fn a_host_reconnecting_with_the_same_configuration_gets_a_new_session_and_moves_the_robot() {
+    let rx = receiver(None);
+    let config = HostConfig::new(rx.local_addr(), KEY);
+    let mut first = BridgeHost::bind(config.clone()).unwrap();
+    first
+        .connect(Duration::from_secs(2), Duration::from_millis(10))
+        .unwrap();
+    stream(&mut first, 20, Duration::from_millis(2), velocity);
+    first.send_stop(StopReason::Shutdown).unwrap();
+    let old = first.session().unwrap();
+    drop(first);
+    std::thread::sleep(Duration::from_millis(5));
+    let applied_before = rx.snapshot().counters.applied;
+    // The same configuration again, as a restarted host would have it
+    // (version 1 took its session from the configuration: every message of
+    // the second connection was refused as a replay).
+    let mut second = BridgeHost::bind(config).unwrap();
+    second
+        .connect(Duration::from_secs(2), Duration::from_millis(10))
+        .unwrap();
+    assert_ne!(second.session(), Some(old));
+    let sent = stream(&mut second, 20, Duration::from_millis(2), velocity);
+    std::thread::sleep(Duration::from_millis(5));
+    second.poll().unwrap();
+    let snap = rx.shutdown();
+    assert_eq!(snap.session, second.session());
+    assert_eq!(snap.state, ReceiverState::Running);
+    assert!(
+        snap.counters.applied >= applied_before + 18,
+        "{} of 20 applied",
+        snap.counters.applied - applied_before
+    );
+    assert_eq!(
+        second.latest().unwrap().status.applied_sequence,
+        *sent.keys().max().unwrap()
+    );
+    assert_eq!(snap.counters.sessions, 2);
+}
+
+#[test]
+fn a_flood_of_foreign_and_forged_datagrams_does_not_hold_up_the_watchdog() {
+    let rx = receiver(None);
+    let mut host = host(rx.local_addr());
+    host.connect(Duration::from_secs(2), Duration::from_millis(10))
+        .unwrap();
+    let session = host.session().unwrap();
+    let target = rx.local_addr();
+    stream(&mut host, 20, Duration::from_millis(2), velocity);
+    // Two flooders, bounded in count and time: one from 127.0.0.2 (not on
+    // the allow-list: dropped unread), one from an allowed address with
+    // set-points of the host's session under a wrong key (read, refused by
+    // the tag). The host falls silent as they start.
+    let stop_at = monotonic_ns() + 400_000_000;
+    let flooder = |from: &'static str, forged: bool| {
+        std::thread::spawn(move || {
+            let socket = UdpSocket::bind(from).unwrap();
+            let keys = Psk::new([0x77; KEY_LEN]).session_keys(&[0; 16], &[0; 16], session);
+            let m = Message::new(
+                Header {
+                    session,
+                    sequence: u64::MAX,
+                    timestamp_ns: monotonic_ns(),
+                },
+                Body::SetPoint(SetPoint {
+                    kind: SetPointKind::Velocity,
+                    value: [0.4, 0.0, 0.0],
+                }),
+            );
+            let mut buf = [0u8; MAX_MESSAGE_LEN];
+            let n = m.encode(&keys.host_to_receiver, &mut buf).unwrap();
+            let bytes = if forged { &buf[..n] } else { &buf[..8] };
+            let mut sent = 0u64;
+            while sent < 2_000_000 && monotonic_ns() < stop_at {
+                if socket.send_to(bytes, target).is_ok() {
+                    sent += 1;
+                }
+            }
+            sent
+        })
+    };
+    let foreign = flooder("127.0.0.2:0", false);
+    let forged = flooder("127.0.0.1:0", true);
+    let (foreign, forged) = (foreign.join().unwrap(), forged.join().unwrap());
+    let late_ms = lateness_ms();
+    let applied = rx.applied();
+    let snap = rx.shutdown();
+    eprintln!(
+        "flooded with {foreign} foreign and {forged} forged datagrams; the receiver read {} \
+         foreign, refused {} by tag",
+        snap.counters.foreign, snap.counters.rejected_tag
+    );
+    // The flood reached the receiver...
+    assert!(snap.counters.foreign > 1_000, "{:?}", snap.counters);
+    assert!(snap.counters.rejected_tag > 1_000, "{:?}", snap.counters);
+    // ...moved nothing (every set-point applied is one of the host's 20)...
+    assert!(applied.len() <= 20 && applied.iter().all(|a| a.set_point.value[0] == 0.05));
+    assert_eq!(snap.counters.applied, applied.len() as u64);
+    assert_eq!(snap.velocity, [0.0; 3]);
+    // ...and did not hold up the stop (the set-point's lifetime and the
+    // watchdog are both 50 ms here; whichever stepped first stops it).
+    let stopped_ns = snap.watchdog_tripped_ns.max(snap.expired_ns);
+    let stopped_ms = (stopped_ns - snap.last_valid_ns) as f64 * 1e-6;
+    eprintln!("stopped {stopped_ms:.2} ms after the last valid message");
+    assert!(
+        matches!(
+            snap.state,
+            ReceiverState::StoppedByWatchdog | ReceiverState::SetPointExpired
+        ),
+        "{snap:?}"
+    );
+    assert!(
+        stopped_ms > 50.0 && stopped_ms < 50.0 + late_ms,
+        "stopped {stopped_ms} ms after the last valid message (allowed 50-{} ms)",
+        50.0 + late_ms
     );
 }

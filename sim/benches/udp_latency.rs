@@ -12,9 +12,13 @@ use std::time::Duration;
 use nalgebra::Vector3;
 use tactile::embodiment::udp::bridge::clock::monotonic_ns;
 use tactile::embodiment::udp::bridge::receiver::{AxisLimits, ReceiverConfig, ReceiverHandle};
+use tactile::embodiment::udp::bridge::wire::Psk;
 use tactile::embodiment::udp::{UdpConfig, UdpEmbodiment};
 use tactile::embodiment::{Command, Embodiment};
 use tactile_sim::profile::Profile;
+
+/// The robot's pre-shared key, on both ends.
+const KEY: Psk = Psk::new([0x3e; 32]);
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * p).round() as usize]
@@ -25,7 +29,7 @@ fn main() {
         return;
     }
     let profile = Profile::by_name("lbr_med").unwrap();
-    let mut c = ReceiverConfig::new("127.0.0.1:0".parse().unwrap());
+    let mut c = ReceiverConfig::new("127.0.0.1:0".parse().unwrap(), KEY);
     c.limits = AxisLimits {
         min: profile.robot.workspace.min,
         max: profile.robot.workspace.max,
@@ -35,7 +39,7 @@ fn main() {
     c.record = 10_000;
     let rx = ReceiverHandle::spawn(c).unwrap();
     let mut robot =
-        UdpEmbodiment::connect(UdpConfig::for_robot(rx.local_addr(), &profile.robot)).unwrap();
+        UdpEmbodiment::connect(UdpConfig::for_robot(rx.local_addr(), KEY, &profile.robot)).unwrap();
     let n = 2000;
     let mut called = HashMap::with_capacity(n);
     let mut answered = Vec::with_capacity(n);

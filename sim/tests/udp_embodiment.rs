@@ -12,15 +12,18 @@ use tactile::controller::runner::FixedRateRunner;
 use tactile::controller::{CommandStage, Hold, LatestValue, ShapingConfig, TactileVelocity};
 use tactile::embodiment::udp::bridge::clock::wake_latency;
 use tactile::embodiment::udp::bridge::receiver::{AxisLimits, ReceiverConfig, ReceiverHandle};
-use tactile::embodiment::udp::bridge::wire::{ReceiverState, SetPoint, SetPointKind};
+use tactile::embodiment::udp::bridge::wire::{Psk, ReceiverState, SetPoint, SetPointKind};
 use tactile::embodiment::udp::{UdpConfig, UdpEmbodiment};
 use tactile::embodiment::{Command, Embodiment};
 use tactile_sim::profile::Profile;
 
+/// The robot's pre-shared key, on both ends.
+const KEY: Psk = Psk::new([0x3e; 32]);
+
 /// A reference receiver with `profile`'s box and limits, the tool at the
 /// box's centre.
 fn receiver_for(profile: &Profile) -> ReceiverHandle {
-    let mut c = ReceiverConfig::new("127.0.0.1:0".parse().unwrap());
+    let mut c = ReceiverConfig::new("127.0.0.1:0".parse().unwrap(), KEY);
     c.limits = AxisLimits {
         max_speed: profile.robot.limits.max_speed,
         max_accel: profile.robot.limits.max_accel,
@@ -37,8 +40,9 @@ fn receiver_for(profile: &Profile) -> ReceiverHandle {
 fn the_controller_streams_to_the_receiver_and_stops_it_when_its_input_goes_stale() {
     let profile = Profile::by_name("panda").unwrap();
     let rx = receiver_for(&profile);
-    let mut robot = UdpEmbodiment::connect(UdpConfig::for_robot(rx.local_addr(), &profile.robot))
-        .expect("connect");
+    let mut robot =
+        UdpEmbodiment::connect(UdpConfig::for_robot(rx.local_addr(), KEY, &profile.robot))
+            .expect("connect");
     let start = robot.state().unwrap().position;
     assert_eq!(start, profile.robot.workspace.centre());
     let mut stage = CommandStage::new(ShapingConfig::default(), &mut robot).unwrap();
@@ -100,7 +104,7 @@ fn commands_of_the_wrong_kind_or_non_finite_are_refused_unsent() {
     let profile = Profile::by_name("duaro1").unwrap();
     let rx = receiver_for(&profile);
     let mut robot =
-        UdpEmbodiment::connect(UdpConfig::for_robot(rx.local_addr(), &profile.robot)).unwrap();
+        UdpEmbodiment::connect(UdpConfig::for_robot(rx.local_addr(), KEY, &profile.robot)).unwrap();
     let e = robot
         .command(&Command::Velocity(Vector3::new(0.01, 0.0, 0.0)))
         .unwrap_err();
@@ -117,11 +121,27 @@ fn nobody_answering_is_a_link_error() {
     // A bound socket that never answers.
     let silent = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
     let profile = Profile::by_name("panda").unwrap();
-    let mut config = UdpConfig::for_robot(silent.local_addr().unwrap(), &profile.robot);
+    let mut config = UdpConfig::for_robot(silent.local_addr().unwrap(), KEY, &profile.robot);
     config.connect_timeout = Duration::from_millis(100);
     let e = UdpEmbodiment::connect(config).unwrap_err();
     assert_eq!(e.kind(), ErrorKind::Io);
-    assert!(e.to_string().contains("no status"), "{e}");
+    assert!(e.to_string().contains("no challenge"), "{e}");
+}
+
+#[test]
+fn a_receiver_holding_another_key_never_answers_and_never_moves() {
+    let profile = Profile::by_name("panda").unwrap();
+    let rx = receiver_for(&profile);
+    let mut config = UdpConfig::for_robot(rx.local_addr(), Psk::new([0x3f; 32]), &profile.robot);
+    config.connect_timeout = Duration::from_millis(200);
+    let e = UdpEmbodiment::connect(config).unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::Io);
+    assert!(e.to_string().contains("same key"), "{e}");
+    let snap = rx.shutdown();
+    assert!(snap.counters.rejected_tag >= 5, "{:?}", snap.counters);
+    assert_eq!(snap.counters.challenges, 0);
+    assert_eq!(snap.session, None);
+    assert_eq!(snap.state, ReceiverState::Idle);
 }
 
 #[test]
@@ -129,7 +149,8 @@ fn a_receiver_that_dies_mid_run_fails_the_command_and_stop_still_works() {
     let profile = Profile::by_name("lbr_med").unwrap();
     let rx = receiver_for(&profile);
     let addr: SocketAddr = rx.local_addr();
-    let mut robot = UdpEmbodiment::connect(UdpConfig::for_robot(addr, &profile.robot)).unwrap();
+    let mut robot =
+        UdpEmbodiment::connect(UdpConfig::for_robot(addr, KEY, &profile.robot)).unwrap();
     let step = Command::DeltaPose(Vector3::new(1e-4, 0.0, 0.0));
     for _ in 0..10 {
         robot.command(&step).unwrap();
@@ -165,8 +186,8 @@ fn a_command_rate_slower_than_the_receivers_watchdog_is_refused() {
     let profile = Profile::by_name("gantry3d").unwrap();
     // 50 ms between commands, watchdog 50 ms: one late packet would trip it.
     let rx = receiver_for(&profile);
-    let e =
-        UdpEmbodiment::connect(UdpConfig::for_robot(rx.local_addr(), &profile.robot)).unwrap_err();
+    let e = UdpEmbodiment::connect(UdpConfig::for_robot(rx.local_addr(), KEY, &profile.robot))
+        .unwrap_err();
     assert_eq!(e.kind(), ErrorKind::InvalidArgument);
     assert!(e.to_string().contains("watchdog"), "{e}");
 }

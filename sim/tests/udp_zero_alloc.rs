@@ -10,6 +10,7 @@ use std::time::Duration;
 
 use nalgebra::Vector3;
 use tactile::embodiment::udp::bridge::receiver::{AxisLimits, ReceiverConfig, ReceiverHandle};
+use tactile::embodiment::udp::bridge::wire::Psk;
 use tactile::embodiment::udp::{UdpConfig, UdpEmbodiment};
 use tactile::embodiment::{Command, Embodiment};
 use tactile_sim::profile::Profile;
@@ -19,9 +20,12 @@ mod counting_alloc;
 
 use counting_alloc::count;
 
+/// The robot's pre-shared key, on both ends.
+const KEY: Psk = Psk::new([0x3e; 32]);
+
 fn main() {
     let profile = Profile::by_name("panda").unwrap();
-    let mut c = ReceiverConfig::new("127.0.0.1:0".parse().unwrap());
+    let mut c = ReceiverConfig::new("127.0.0.1:0".parse().unwrap(), KEY);
     c.limits = AxisLimits {
         min: profile.robot.workspace.min,
         max: profile.robot.workspace.max,
@@ -30,7 +34,7 @@ fn main() {
     c.start = profile.robot.workspace.centre().into();
     let rx = ReceiverHandle::spawn(c).unwrap();
     let mut robot =
-        UdpEmbodiment::connect(UdpConfig::for_robot(rx.local_addr(), &profile.robot)).unwrap();
+        UdpEmbodiment::connect(UdpConfig::for_robot(rx.local_addr(), KEY, &profile.robot)).unwrap();
     let step = Command::DeltaPose(Vector3::new(1e-5, 0.0, 0.0));
     let tick = |robot: &mut UdpEmbodiment| {
         robot.command(&step).unwrap();

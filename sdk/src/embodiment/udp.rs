@@ -8,8 +8,9 @@
 //! [`RobotDescription`].
 //!
 //! - [`UdpEmbodiment::connect`] blocks (up to [`UdpConfig::connect_timeout`])
-//!   until the receiver answers, and checks that the tool is inside the
-//!   workspace. Nothing else blocks: [`Embodiment::command`] reads any
+//!   for the handshake under the robot's pre-shared key
+//!   ([`bridge::wire::Psk`], from a key file with [`bridge::keyfile::read`]),
+//!   and checks that the tool is inside the workspace. Nothing else blocks: [`Embodiment::command`] reads any
 //!   waiting status and sends one datagram, without allocating.
 //! - [`Embodiment::state`] is the newest status the receiver sent.
 //! - [`Embodiment::stop`] sends an explicit stop several times (UDP may
@@ -34,7 +35,9 @@ use tactile_firmware_bridge::clock::monotonic_ns;
 use tactile_firmware_bridge::host::{
     BridgeHost, HostConfig, HostCounters, HostError, LinkState, Transition,
 };
-use tactile_firmware_bridge::wire::{Header, ReceiverState, SetPoint, SetPointKind, StopReason};
+use tactile_firmware_bridge::wire::{
+    Header, Psk, ReceiverState, SetPoint, SetPointKind, StopReason,
+};
 
 use super::{
     Capabilities, Command, CommandKind, Embodiment, EmbodimentState, RobotDescription, WorkspaceBox,
@@ -59,12 +62,12 @@ pub struct UdpConfig {
 }
 
 impl UdpConfig {
-    /// `robot` at `peer` (its workspace, kind, rate, limits and tool
-    /// orientation).
-    pub fn for_robot(peer: SocketAddr, robot: &RobotDescription) -> Self {
+    /// `robot` at `peer`, which holds `key` (its workspace, kind, rate,
+    /// limits and tool orientation).
+    pub fn for_robot(peer: SocketAddr, key: Psk, robot: &RobotDescription) -> Self {
         UdpConfig {
             name: robot.name.clone(),
-            host: HostConfig::new(peer),
+            host: HostConfig::new(peer, key),
             workspace: robot.workspace,
             capabilities: robot.capabilities(),
             tool_to_base: robot.tool_to_base,
@@ -130,7 +133,7 @@ impl UdpEmbodiment {
         let peer = config.host.peer;
         let mut host = BridgeHost::bind(config.host.clone()).map_err(|e| link_error(peer, e))?;
         let first = host
-            .wait_for_status(config.connect_timeout, Duration::from_millis(20))
+            .connect(config.connect_timeout, Duration::from_millis(20))
             .map_err(|e| link_error(peer, e))?;
         let position = Vector3::from(first.status.position);
         if !config.workspace.contains(&position, 1e-9) {
