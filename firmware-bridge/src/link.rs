@@ -222,3 +222,38 @@ impl UdpLink {
         Ok(None)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_read_drops_a_bounded_number_of_foreign_datagrams_then_returns() {
+        // Version 1 read foreign datagrams until the socket was empty: a
+        // sender faster than that read kept the caller (and the receiver's
+        // watchdog) in it for as long as it sent.
+        let mut config = LinkConfig::new(
+            "127.0.0.1:0".parse().unwrap(),
+            std::vec!["127.0.0.1:1".parse().unwrap()],
+        );
+        config.recv_buffer = 1 << 20;
+        let mut link = UdpLink::bind(&config).unwrap();
+        let stranger = UdpSocket::bind("127.0.0.1:0").unwrap();
+        for _ in 0..100 {
+            stranger.send_to(&[0u8; 8], link.local_addr()).unwrap();
+        }
+        assert!(link.wait_readable(Duration::from_secs(1)));
+        let mut buf = [0u8; 16];
+        let mut reads = std::vec::Vec::new();
+        loop {
+            let got = link.recv(&mut buf).unwrap();
+            assert_eq!(got, None);
+            reads.push(link.counters().foreign);
+            if !link.wait_readable(Duration::ZERO) {
+                break;
+            }
+        }
+        // Loopback delivers every datagram sent into a buffer this large.
+        assert_eq!(reads, [32, 64, 96, 100]);
+    }
+}

@@ -454,7 +454,9 @@ fn a_host_reconnecting_with_the_same_configuration_gets_a_new_session_and_moves_
     first
         .connect(Duration::from_secs(2), Duration::from_millis(10))
         .unwrap();
-    stream(&mut first, 20, Duration::from_millis(2), velocity);
+    // Longer than the second connection's handshake could catch up with
+    // by sequence number under version 1's rules.
+    stream(&mut first, 200, Duration::from_millis(1), velocity);
     first.send_stop(StopReason::Shutdown).unwrap();
     let old = first.session().unwrap();
     drop(first);
