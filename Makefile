@@ -57,6 +57,7 @@ lint: setup
 	$(CARGO) fmt --all -- --check
 	$(CARGO) clippy --workspace --all-targets --quiet -- -D warnings
 	$(CARGO) clippy -p tactile --no-default-features --all-targets --quiet -- -D warnings
+	$(CARGO) clippy -p tactile-firmware-bridge --no-default-features --lib --quiet -- -D warnings
 
 test: lint
 	env -u TACTILE_BLESS_HEADER $(SHARED_ENV) $(CARGO) test --workspace --quiet

@@ -55,7 +55,20 @@ enum Command {
     BridgeKeygen(bridge::KeygenArgs),
 }
 
+/// The SDK's warnings and errors on stderr, one line each, as the CLI's
+/// own (`RUST_LOG` selects more, e.g. `RUST_LOG=tactile=debug`).
+fn init_logging() {
+    use std::io::Write;
+    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn"))
+        .format(|out, record| {
+            let level = record.level().as_str().to_ascii_lowercase();
+            writeln!(out, "tactile: {level}: {}", record.args())
+        })
+        .init();
+}
+
 fn main() -> ExitCode {
+    init_logging();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Hhd(args) => hhd::run(&args),

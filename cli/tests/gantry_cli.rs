@@ -130,3 +130,40 @@ fn bad_gcode_specs_and_ports_are_reported_on_one_line() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("--jog"), "{err}");
 }
+
+#[test]
+fn firmware_without_the_emergency_parser_is_warned_about_on_stderr() {
+    let vp = VirtualPrinter::start(&[("capabilities", r#"{"EMERGENCY_PARSER": false}"#)]);
+    let out = tactile(&[
+        "gantry",
+        &vp.path,
+        "--jog",
+        "110,110,100",
+        "--feed",
+        "6000",
+        "--json",
+    ]);
+    json(&out);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.starts_with("tactile: warn: ")
+            && err.contains("no emergency parser")
+            && err.contains("EMERGENCY_PARSER"),
+        "{err}"
+    );
+    assert_eq!(err.lines().count(), 1, "{err}");
+    // With it, nothing is said. (One peer at a time: this one first goes.)
+    drop(vp);
+    let vp = VirtualPrinter::start(&[]);
+    let out = tactile(&[
+        "gantry",
+        &vp.path,
+        "--jog",
+        "110,110,100",
+        "--feed",
+        "6000",
+        "--json",
+    ]);
+    json(&out);
+    assert_eq!(String::from_utf8_lossy(&out.stderr), "");
+}
