@@ -131,9 +131,10 @@ fn bad_gcode_specs_and_ports_are_reported_on_one_line() {
     assert!(err.contains("--jog"), "{err}");
 }
 
-#[test]
-fn firmware_without_the_emergency_parser_is_warned_about_on_stderr() {
-    let vp = VirtualPrinter::start(&[("capabilities", r#"{"EMERGENCY_PARSER": false}"#)]);
+/// `tactile gantry` jogging the printer `settings` describe to the box's
+/// centre: what it printed on stderr (it must succeed).
+fn jog_stderr(settings: &[(&str, &str)]) -> String {
+    let vp = VirtualPrinter::start(settings);
     let out = tactile(&[
         "gantry",
         &vp.path,
@@ -144,7 +145,12 @@ fn firmware_without_the_emergency_parser_is_warned_about_on_stderr() {
         "--json",
     ]);
     json(&out);
-    let err = String::from_utf8_lossy(&out.stderr);
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn firmware_without_the_emergency_parser_is_warned_about_on_stderr() {
+    let err = jog_stderr(&[("capabilities", r#"{"EMERGENCY_PARSER": false}"#)]);
     assert!(
         err.starts_with("tactile: warn: ")
             && err.contains("no emergency parser")
@@ -152,18 +158,6 @@ fn firmware_without_the_emergency_parser_is_warned_about_on_stderr() {
         "{err}"
     );
     assert_eq!(err.lines().count(), 1, "{err}");
-    // With it, nothing is said. (One peer at a time: this one first goes.)
-    drop(vp);
-    let vp = VirtualPrinter::start(&[]);
-    let out = tactile(&[
-        "gantry",
-        &vp.path,
-        "--jog",
-        "110,110,100",
-        "--feed",
-        "6000",
-        "--json",
-    ]);
-    json(&out);
-    assert_eq!(String::from_utf8_lossy(&out.stderr), "");
+    // With it, nothing is said.
+    assert_eq!(jog_stderr(&[]), "");
 }
