@@ -458,26 +458,15 @@ impl BridgeHost {
         self.session = None;
         self.latest = None;
         self.hello_nonce = Some(nonce);
-        let result = self.handshake(nonce, end, interval);
+        let result = self.handshake(nonce, start, end, interval);
         self.hello_nonce = None;
-        match result {
-            Ok(r) => Ok(r),
-            Err(HostError::NoAnswer { .. }) => Err(HostError::NoAnswer {
-                peer: self.config.peer,
-                what: if self.session.is_some() {
-                    "status"
-                } else {
-                    "challenge"
-                },
-                waited_ms: (monotonic_ns() - start) / 1_000_000,
-            }),
-            Err(e) => Err(e),
-        }
+        result
     }
 
     fn handshake(
         &mut self,
         nonce: [u8; NONCE_LEN],
+        start: u64,
         end: u64,
         interval: Duration,
     ) -> Result<StatusReading, HostError> {
@@ -504,8 +493,12 @@ impl BridgeHost {
             if monotonic_ns() >= end {
                 return Err(HostError::NoAnswer {
                     peer: self.config.peer,
-                    what: "",
-                    waited_ms: 0,
+                    what: if self.session.is_some() {
+                        "status"
+                    } else {
+                        "challenge"
+                    },
+                    waited_ms: (monotonic_ns() - start) / 1_000_000,
                 });
             }
         }
