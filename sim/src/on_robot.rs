@@ -59,8 +59,10 @@ pub fn run_closed_loop_on<P: Policy>(
     let faults = config.faults.clone();
     let shaping = config.shaping;
     let pipeline = config.pipeline;
+    let mounting = config.profile.mounting;
     let mut world = World::new(config)?;
     let mut controller = TactileCompliance::new(pipeline, policy, shaping, robot)?;
+    controller.perception.set_mounting(&mounting)?;
     let run = run_on(
         &mut world,
         &mut controller,

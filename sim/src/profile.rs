@@ -16,6 +16,7 @@ use nalgebra::{Rotation3, Vector3};
 use crate::synthetic::{Grasp, Lighting};
 use tactile::embodiment::{CommandKind, Limits, RobotDescription, WorkspaceBox};
 use tactile::error::{Error, Result};
+use tactile::perception::SensorMounting;
 
 /// The demonstration robot's damping B, N·s/m (paper §4.A: the viscous law
 /// f = −B v the policy learns to imitate). A 5 N push is then 0.17 m/s, the
@@ -47,6 +48,12 @@ pub struct Profile {
     /// Displacement per newton of this robot's gels against the reference
     /// gel (gels are cast by hand; their stiffness varies between builds).
     pub sensor_gain: f64,
+    /// How the controller corrects each sensor (left, right) to the
+    /// reference mounting: what the description file's `[[sensor]]`
+    /// sections say (the calibration's estimate of `sensor_turn_rad` and
+    /// `sensor_gain`), not the simulated truth. The built-in profiles state
+    /// the reference mounting, as an uncalibrated robot does.
+    pub mounting: [SensorMounting; 2],
     /// How this robot's sensors light their gels.
     pub lighting: Lighting,
     /// How hard the gripper holds the object.
@@ -94,6 +101,7 @@ impl Profile {
                 lag_tau_s: 0.030,
                 sensor_turn_rad: [0.0, 0.0],
                 sensor_gain: 1.10,
+                mounting: [SensorMounting::REFERENCE; 2],
                 lighting: Lighting {
                     brightness: 1.08,
                     tint: [1.0, 0.97, 0.92],
@@ -128,6 +136,7 @@ impl Profile {
                 lag_tau_s: 0.060,
                 sensor_turn_rad: [0.0, 0.0],
                 sensor_gain: 0.85,
+                mounting: [SensorMounting::REFERENCE; 2],
                 lighting: Lighting {
                     brightness: 0.85,
                     tint: [0.95, 0.95, 1.0],
@@ -161,6 +170,7 @@ impl Profile {
                 lag_tau_s: 0.020,
                 sensor_turn_rad: [0.0, 0.0],
                 sensor_gain: 0.95,
+                mounting: [SensorMounting::REFERENCE; 2],
                 lighting: Lighting {
                     brightness: 0.95,
                     tint: [1.0, 0.95, 0.9],
@@ -194,6 +204,7 @@ impl Profile {
                 lag_tau_s: 0.050,
                 sensor_turn_rad: [0.1, -0.1],
                 sensor_gain: 0.90,
+                mounting: [SensorMounting::REFERENCE; 2],
                 lighting: Lighting {
                     brightness: 1.05,
                     tint: [0.98, 1.0, 0.95],
@@ -227,6 +238,7 @@ impl Profile {
                 lag_tau_s: 0.0,
                 sensor_turn_rad: [0.0, 0.0],
                 sensor_gain: 1.0,
+                mounting: [SensorMounting::REFERENCE; 2],
                 lighting: Lighting::default(),
                 grasp: Grasp {
                     grip_force_n: 20.0,
@@ -260,6 +272,9 @@ impl Profile {
                 "profile timing",
                 format!("latency {} s, lag {} s", self.latency_s, self.lag_tau_s),
             ));
+        }
+        for m in &self.mounting {
+            m.validate()?;
         }
         if let Some(v) = &self.viscous {
             if !(v.mass_kg > 0.0 && v.damping.iter().all(|b| b.is_finite() && *b > 0.0)) {

@@ -428,8 +428,10 @@ pub fn run_closed_loop_recorded<P: Policy>(
     let faults = config.faults.clone();
     let shaping = config.shaping;
     let pipeline = config.pipeline;
+    let mounting = config.profile.mounting;
     let mut world = World::new(config)?;
     let mut controller = TactileCompliance::new(pipeline, policy, shaping, &mut world.robot)?;
+    controller.perception.set_mounting(&mounting)?;
     let (rows, cols) = (pipeline.image_rows, pipeline.image_cols);
     let mut pair = FramePair {
         left: Frame::blank(SensorId::Left, rows, cols),

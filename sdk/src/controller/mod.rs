@@ -30,7 +30,7 @@ use nalgebra::{Rotation3, Vector3};
 use crate::embodiment::{Capabilities, Command, CommandKind, Embodiment, WorkspaceBox};
 use crate::error::{Error, ErrorKind, Result};
 use crate::frame::SensorId;
-use crate::perception::{Pipeline, PipelineConfig};
+use crate::perception::{Pipeline, PipelineConfig, SensorMounting};
 use crate::policy::Policy;
 use crate::sensor::FramePair;
 
@@ -97,6 +97,22 @@ impl<P: Policy> PerceptionStage<P> {
             perception_us: LatencyRecord::new(4096),
             policy_us: LatencyRecord::new(4096),
         })
+    }
+
+    /// Sets how the two sensors (left, right) are mounted: each one's shear
+    /// field is corrected to the reference mounting before the policy
+    /// ([`Pipeline::set_mounting`]). Call before running; the calibration
+    /// (`tactile calibrate`) measures these.
+    ///
+    /// Errors: an impossible mounting; the pipeline is left as it was.
+    pub fn set_mounting(&mut self, mounting: &[SensorMounting; 2]) -> Result<()> {
+        for m in mounting {
+            m.validate()?;
+        }
+        for (id, m) in SensorId::BOTH.into_iter().zip(mounting) {
+            self.pipeline.set_mounting(id, m)?;
+        }
+        Ok(())
     }
 
     /// Takes `base` as the undeformed pair (tare; call again to re-tare).

@@ -28,6 +28,7 @@ pub mod farneback;
 pub mod gray;
 pub mod grid;
 pub mod hhd;
+mod mounting;
 #[cfg(feature = "opencv")]
 pub mod opencv_flow;
 mod pipeline;
@@ -40,6 +41,7 @@ use std::str::FromStr;
 use crate::error::{Error, Result};
 use crate::frame::{GELSLIM_COLS, GELSLIM_ROWS};
 
+pub use mounting::{GAIN_RANGE, SensorMounting};
 pub use pipeline::{Pipeline, StageTimes};
 
 /// Side of the square blocks the dense flow is averaged over.

@@ -8,6 +8,7 @@ use super::farneback::{Farneback, FarnebackParams};
 use super::gray::rgb_to_gray;
 use super::grid::GridReducer;
 use super::hhd::{HhdParts, HhdScratch, MAX_HHD_CELLS, NaturalHhd};
+use super::mounting::{MountingCorrection, SensorMounting};
 use super::tac::TacResizer;
 use super::worker::Worker;
 use super::{BLOCK, Mode, PipelineConfig, Representation, Tensor};
@@ -65,8 +66,11 @@ struct Side {
     half: Vec<u8>,
     flow: Option<Farneback>,
     reducer: Option<GridReducer>,
-    /// `[row][col][u, v]`.
+    /// `[row][col][u, v]`, after the mounting correction.
     grid: Vec<f32>,
+    /// The sensor's mounting and its correction (`None`: the reference).
+    mounting: SensorMounting,
+    correction: Option<MountingCorrection>,
     hhd: Option<HhdStage>,
     tac: Option<(TacResizer, Vec<f32>)>,
     timing: StageTimes,
@@ -151,6 +155,44 @@ impl Pipeline {
         self.side_mut(side)?.side.set_base(image)
     }
 
+    /// Sets how a sensor is mounted against the reference gripper: from
+    /// then on its grid field is corrected to what the reference sensor
+    /// would have measured (turned back, divided by the gel gain) before the
+    /// HHD and the policy. Builds the correction's tables once.
+    ///
+    /// Errors: an impossible mounting (non-finite, gain outside
+    /// [`super::GAIN_RANGE`]); a mounting other than the reference with the
+    /// TAC representation, whose raw images a correction cannot make into
+    /// the reference sensor's ([`crate::ErrorKind::InvalidArgument`]). The
+    /// pipeline is left as it was.
+    pub fn set_mounting(&mut self, side: SensorId, mounting: &SensorMounting) -> Result<()> {
+        if !self.config.representation.needs_flow() && !mounting.is_reference() {
+            mounting.validate()?;
+            return Err(Error::invalid(
+                "sensor mounting",
+                format!(
+                    "{} sensor: the tac representation takes the raw images, which no \
+                     correction makes into the reference sensor's; only the reference \
+                     mounting (0 rad, gain 1) applies",
+                    side.name()
+                ),
+            ));
+        }
+        let (rows, cols) = (self.config.image_rows, self.config.image_cols);
+        let (gr, gc) = self.config.grid_size();
+        let correction = MountingCorrection::new(mounting, rows, cols, gr, gc)?;
+        let job = self.side_mut(side)?;
+        job.side.mounting = *mounting;
+        job.side.correction = correction;
+        Ok(())
+    }
+
+    /// How a sensor is mounted (as last set; the reference by default).
+    pub fn mounting(&self, side: SensorId) -> SensorMounting {
+        self.side_ref(side)
+            .map_or(SensorMounting::REFERENCE, |j| j.side.mounting)
+    }
+
     /// Whether a sensor has a base image (always true for TAC, which needs none).
     pub fn has_base(&self, side: SensorId) -> bool {
         let job = match side {
@@ -219,7 +261,7 @@ impl Pipeline {
         &self.tensor
     }
 
-    /// A side's grid field, `[row][col][u, v]`.
+    /// A side's grid field, `[row][col][u, v]` (after the mounting correction).
     pub fn grid_field(&self, side: SensorId) -> Option<&[f32]> {
         self.side_ref(side).map(|j| j.side.grid.as_slice())
     }
@@ -333,6 +375,8 @@ impl Side {
             flow,
             reducer,
             grid: vec![0.0; cells * 2],
+            mounting: SensorMounting::REFERENCE,
+            correction: None,
             hhd: operator.map(|operator| HhdStage {
                 operator,
                 parts: HhdParts::zeros(cells),
@@ -397,6 +441,9 @@ impl Side {
                 .as_mut()
                 .ok_or(Error::Internal("flow without a grid reducer"))?;
             reducer.reduce(engine.flow(), &mut self.grid)?;
+            if let Some(correction) = &mut self.correction {
+                correction.apply(&mut self.grid);
+            }
             let t_grid = Instant::now();
             if let Some(stage) = &mut self.hhd {
                 stage
