@@ -256,6 +256,30 @@ typedef struct {
 } tactile_shaping;
 
 /**
+ * How one sensor is mounted against the reference gripper the policy was
+ * trained with (docs: description files, `[[sensor]]`). Fill it with
+ * `tactile_sensor_mounting_default` (the reference mounting), then change
+ * what differs (`tactile calibrate` measures these).
+ */
+typedef struct {
+  /**
+   * `sizeof(tactile_sensor_mounting)`, set by the _default function. In
+   * an array, every element's must be the same (it is the stride).
+   */
+  uint32_t struct_size;
+  /**
+   * The sensor's turn in its gripper about the gel normal, rad, from the
+   * image's u axis (columns) towards its v axis (rows). Default 0.
+   */
+  double rotation_rad;
+  /**
+   * Displacement per newton of this gel against the reference gel's
+   * (2: twice as soft), between 0.1 and 10. Default 1.
+   */
+  double gain;
+} tactile_sensor_mounting;
+
+/**
  * How to build a pipeline. Initialise with
  * `tactile_pipeline_options_default`, then change fields.
  *
@@ -374,6 +398,14 @@ typedef struct {
    * (`tactile_robot_from_profile("panda")`).
    */
   const tactile_robot *robot;
+  /**
+   * How the two sensors are mounted: an array of two (left, right),
+   * or NULL for the reference mounting of both. Each sensor's shear
+   * field is corrected to the reference mounting before the policy.
+   * Added after 0.1.0: a `struct_size` ending before this field (a
+   * caller built with 0.1.0's header) is taken, with NULL here.
+   */
+  const tactile_sensor_mounting *mounting;
 } tactile_controller_options;
 
 /**
@@ -721,6 +753,15 @@ uint32_t tactile_version_number(void);
 tactile_status tactile_shaping_default(tactile_shaping *shaping);
 
 /**
+ * Fills `mounting` (one) with the reference mounting: rotation 0, gain 1.
+ * Thread safety: any thread.
+ *
+ * # Safety
+ * `mounting` must be valid for writing one `tactile_sensor_mounting`.
+ */
+tactile_status tactile_sensor_mounting_default(tactile_sensor_mounting *mounting);
+
+/**
  * Fills `options` with the defaults: its own size and every part NULL
  * (the default pipeline, shaping and a Panda-like robot). Thread safety:
  * any thread.
@@ -744,12 +785,16 @@ tactile_status tactile_robot_from_profile(const char *name, tactile_robot *robot
  * Builds a step-form controller around `policy`, whose ownership moves
  * to the controller whether or not the call succeeds (do not free it).
  * The policy must fit the pipeline of `options`, whose `FROM_MODEL` mode
- * and representation (the defaults) are the policy's own. On failure
+ * and representation (the defaults) are the policy's own. An impossible
+ * `options.mounting` (a non-finite rotation, a gain outside 0.1..10, or
+ * a mounting other than the reference with the TAC representation) is
+ * `TACTILE_ERR_INVALID_ARGUMENT`, naming the sensor. On failure
  * `*out` is NULL. Thread safety: any thread.
  *
  * # Safety
- * `options` must be a valid options struct; `policy` a live policy
- * handle; `out` writable for a pointer.
+ * `options` must be a valid options struct (its `mounting` NULL or an
+ * array of two); `policy` a live policy handle; `out` writable for a
+ * pointer.
  */
 tactile_status tactile_controller_new(const tactile_controller_options *options,
                                       tactile_policy *policy,

@@ -70,6 +70,24 @@ pub(crate) unsafe fn string<'a>(ptr: *const c_char, what: &str) -> FfiResult<&'a
 /// `ptr` must point to a struct whose first field is a `u32` holding its
 /// size in bytes, readable for that many bytes (or be NULL, refused).
 pub(crate) unsafe fn options<T: Copy>(ptr: *const T, default: T, what: &str) -> FfiResult<T> {
+    // SAFETY: as the caller promises.
+    unsafe { options_since(ptr, default, &[], what) }
+}
+
+/// As [`options`], for a struct that grew after its first release: a
+/// `struct_size` equal to one of the `released` earlier sizes (each the
+/// offset of the first field added after it) is taken too, and the fields
+/// beyond it keep `default`'s values. So a caller built against an older
+/// header keeps working.
+///
+/// # Safety
+/// As [`options`].
+pub(crate) unsafe fn options_since<T: Copy>(
+    ptr: *const T,
+    default: T,
+    released: &[usize],
+    what: &str,
+) -> FfiResult<T> {
     if ptr.is_null() {
         return Err(Failure::null(what));
     }
@@ -78,6 +96,16 @@ pub(crate) unsafe fn options<T: Copy>(ptr: *const T, default: T, what: &str) -> 
     let size = unsafe { (ptr as *const u32).read_unaligned() } as usize;
     let ours = std::mem::size_of::<T>();
     let invalid = |m: String| Failure::new(crate::status::TACTILE_ERR_INVALID_ARGUMENT, m);
+    if size < ours && released.contains(&size) {
+        let mut value = default;
+        // SAFETY: the caller's struct is readable for `size` bytes (its
+        // stated size), ours for `ours` > `size`; `size` ends at a field
+        // boundary of `T` (an earlier release's size), and they do not overlap.
+        unsafe {
+            std::ptr::copy_nonoverlapping(ptr as *const u8, &mut value as *mut T as *mut u8, size)
+        };
+        return Ok(value);
+    }
     if size < ours {
         return Err(invalid(format!(
             "{what}: struct_size {size} is below this library's {ours}; initialise it with \

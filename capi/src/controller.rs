@@ -13,6 +13,7 @@ use sdk::embodiment::{
     WorkspaceBox,
 };
 use sdk::frame::{Frame, SensorId};
+use sdk::perception::SensorMounting;
 use sdk::policy::{OnnxOptions, OnnxPolicy, Policy};
 use sdk::sensor::FramePair;
 use tactile_sim::{
@@ -128,6 +129,93 @@ pub struct tactile_controller_options {
     /// The robot, or NULL for a Panda-like one
     /// (`tactile_robot_from_profile("panda")`).
     pub robot: *const tactile_robot,
+    /// How the two sensors are mounted: an array of two (left, right),
+    /// or NULL for the reference mounting of both. Each sensor's shear
+    /// field is corrected to the reference mounting before the policy.
+    /// Added after 0.1.0: a `struct_size` ending before this field (a
+    /// caller built with 0.1.0's header) is taken, with NULL here.
+    pub mounting: *const tactile_sensor_mounting,
+}
+
+/// How one sensor is mounted against the reference gripper the policy was
+/// trained with (docs: description files, `[[sensor]]`). Fill it with
+/// `tactile_sensor_mounting_default` (the reference mounting), then change
+/// what differs (`tactile calibrate` measures these).
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct tactile_sensor_mounting {
+    /// `sizeof(tactile_sensor_mounting)`, set by the _default function. In
+    /// an array, every element's must be the same (it is the stride).
+    pub struct_size: u32,
+    /// The sensor's turn in its gripper about the gel normal, rad, from the
+    /// image's u axis (columns) towards its v axis (rows). Default 0.
+    pub rotation_rad: f64,
+    /// Displacement per newton of this gel against the reference gel's
+    /// (2: twice as soft), between 0.1 and 10. Default 1.
+    pub gain: f64,
+}
+
+impl Default for tactile_sensor_mounting {
+    fn default() -> Self {
+        mounting_of(&SensorMounting::REFERENCE)
+    }
+}
+
+fn mounting_of(m: &SensorMounting) -> tactile_sensor_mounting {
+    tactile_sensor_mounting {
+        struct_size: std::mem::size_of::<tactile_sensor_mounting>() as u32,
+        rotation_rad: m.rotation_rad,
+        gain: m.gain,
+    }
+}
+
+/// The two mountings (left, right) `ptr` points to, NULL for the
+/// reference ones, each checked (`what[i] (side): ...`).
+///
+/// # Safety
+/// `ptr` NULL or an array of two size-prefixed structs, readable for
+/// twice the first one's `struct_size` (the stride).
+unsafe fn mountings_from(
+    ptr: *const tactile_sensor_mounting,
+    what: &str,
+) -> FfiResult<[SensorMounting; 2]> {
+    if ptr.is_null() {
+        return Ok([SensorMounting::REFERENCE; 2]);
+    }
+    let default = tactile_sensor_mounting::default();
+    // SAFETY: the first element is a size-prefixed struct, as documented.
+    let left = unsafe { options(ptr, default, &format!("{what}[0]")) }?;
+    // SAFETY: `options` took the first element, so its struct_size is at
+    // least ours; the array holds two elements of that stride.
+    let second = unsafe { ptr.cast::<u8>().add(left.struct_size as usize) }
+        .cast::<tactile_sensor_mounting>();
+    // SAFETY: the second element, size-prefixed, as documented (read
+    // unaligned: the stride is the caller's).
+    let right = unsafe { options(second, default, &format!("{what}[1]")) }?;
+    if right.struct_size != left.struct_size {
+        return Err(Failure::new(
+            crate::status::TACTILE_ERR_INVALID_ARGUMENT,
+            format!(
+                "{what}[1]: struct_size {} differs from {what}[0]'s {}: fill both with \
+                 tactile_sensor_mounting_default",
+                right.struct_size, left.struct_size
+            ),
+        ));
+    }
+    let mut out = [SensorMounting::REFERENCE; 2];
+    for (i, (m, side)) in [left, right].iter().zip(["left", "right"]).enumerate() {
+        out[i] = SensorMounting {
+            rotation_rad: m.rotation_rad,
+            gain: m.gain,
+        };
+        out[i].validate().map_err(|e| {
+            Failure::new(
+                crate::status::TACTILE_ERR_INVALID_ARGUMENT,
+                format!("{what}[{i}] ({side}): {e}"),
+            )
+        })?;
+    }
+    Ok(out)
 }
 
 /// The robot's state as the host reads it, base frame.
@@ -229,9 +317,15 @@ impl Default for tactile_controller_options {
             pipeline: std::ptr::null(),
             shaping: std::ptr::null(),
             robot: std::ptr::null(),
+            mounting: std::ptr::null(),
         }
     }
 }
+
+/// `struct_size` of the 0.1 `tactile_controller_options`, which ended
+/// before `mounting`: still taken.
+const CONTROLLER_OPTIONS_0_1_SIZE: usize =
+    std::mem::offset_of!(tactile_controller_options, mounting);
 
 /// The host's robot seen through the `Embodiment` trait: state comes from
 /// the host, commands go back to it.
@@ -355,6 +449,22 @@ pub unsafe extern "C" fn tactile_shaping_default(shaping: *mut tactile_shaping) 
     })
 }
 
+/// Fills `mounting` (one) with the reference mounting: rotation 0, gain 1.
+/// Thread safety: any thread.
+///
+/// # Safety
+/// `mounting` must be valid for writing one `tactile_sensor_mounting`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn tactile_sensor_mounting_default(
+    mounting: *mut tactile_sensor_mounting,
+) -> tactile_status {
+    guard("tactile_sensor_mounting_default", || {
+        // SAFETY: as the caller promises; NULL is refused.
+        *unsafe { out(mounting, "mounting") }? = tactile_sensor_mounting::default();
+        Ok(())
+    })
+}
+
 /// Fills `options` with the defaults: its own size and every part NULL
 /// (the default pipeline, shaping and a Panda-like robot). Thread safety:
 /// any thread.
@@ -396,12 +506,16 @@ pub unsafe extern "C" fn tactile_robot_from_profile(
 /// Builds a step-form controller around `policy`, whose ownership moves
 /// to the controller whether or not the call succeeds (do not free it).
 /// The policy must fit the pipeline of `options`, whose `FROM_MODEL` mode
-/// and representation (the defaults) are the policy's own. On failure
+/// and representation (the defaults) are the policy's own. An impossible
+/// `options.mounting` (a non-finite rotation, a gain outside 0.1..10, or
+/// a mounting other than the reference with the TAC representation) is
+/// `TACTILE_ERR_INVALID_ARGUMENT`, naming the sensor. On failure
 /// `*out` is NULL. Thread safety: any thread.
 ///
 /// # Safety
-/// `options` must be a valid options struct; `policy` a live policy
-/// handle; `out` writable for a pointer.
+/// `options` must be a valid options struct (its `mounting` NULL or an
+/// array of two); `policy` a live policy handle; `out` writable for a
+/// pointer.
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn tactile_controller_new(
     options: *const tactile_controller_options,
@@ -414,14 +528,18 @@ pub unsafe extern "C" fn tactile_controller_new(
         let out_controller = unsafe { out(out_controller, "out") }?;
         *out_controller = std::ptr::null_mut();
         let policy = policy?;
-        // SAFETY: a size-prefixed options struct, as documented.
+        // SAFETY: a size-prefixed options struct, as documented (0.1's
+        // smaller one too).
         let opts = unsafe {
-            crate::args::options(
+            crate::args::options_since(
                 options,
                 tactile_controller_options::default(),
+                &[CONTROLLER_OPTIONS_0_1_SIZE],
                 "controller options",
             )
         }?;
+        // SAFETY: NULL or an array of two size-prefixed structs, as documented.
+        let mounting = unsafe { mountings_from(opts.mounting, "controller options: mounting") }?;
         // SAFETY: each part is NULL or a size-prefixed struct, as documented.
         let (pipeline, s, robot) = unsafe {
             (
@@ -454,7 +572,8 @@ pub unsafe extern "C" fn tactile_controller_new(
         };
         let mut robot = robot_from(&robot)?;
         let stage = CommandStage::new(shaping, &mut robot)?;
-        let perception = PerceptionStage::new(pipeline, policy.policy)?;
+        let mut perception = PerceptionStage::new(pipeline, policy.policy)?;
+        perception.set_mounting(&mounting)?;
         let (rows, cols) = (pipeline.image_rows, pipeline.image_cols);
         let pair = FramePair {
             left: Frame::blank(SensorId::Left, rows, cols),

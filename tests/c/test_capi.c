@@ -6,6 +6,7 @@
  * Usage: test_capi FIXTURE_DIR MODELS_DIR (the shipped models, models/) */
 #define _POSIX_C_SOURCE 200809L
 #include <math.h>
+#include <stddef.h>
 #include <pthread.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -117,6 +118,12 @@ static int near(const char *what, const float *got, const float *want, size_t n,
  * tests/cpp/test_cpp.cpp and bindings/python/tests/test_tactile.py. */
 #define HHD_MAX_ABS 5e-6 /* measured 2.92e-6 (pair02 hhd); 1.5x margin */
 #define HHD_REL_RMS 7e-7 /* measured 4.48e-7 (pair00 hhd); 1.5x margin */
+/* A sensor turned 90 deg, corrected by its mounting, against the reference
+ * sensor: |v_corrected - v_reference| / |v_reference| measured 0.068 (the
+ * bilinear resampling, and the 13x18 grid's outer columns, which a quarter
+ * turn maps outside the 13 rows and clamps); 1.5x margin. Ignoring the
+ * mounting measured 1.3, turning the wrong way 1.97. */
+#define MOUNTING_REL_ERROR 0.1
 #define SF_MAX_ABS 6e-6  /* measured 3.34e-6 (pair01 and pair02 sf); 1.5x margin */
 #define SF_REL_RMS 6e-7  /* measured 3.72e-7 (pair01 sf); 1.5x margin */
 /* The linear policy on pair00's reference HHD tensor against ONNX's
@@ -555,6 +562,151 @@ static void test_controller_step(void) {
     free(lb), free(lc), free(rb), free(rc);
 }
 
+/* The controller's answer to one pair of synthetic frames (gel loads of a
+ * 4 N push along tool x and 2 N against z on the reference gripper: left
+ * shear (2, -1) N, right (-2, -1) N, 5 N grip) from sensors turned `turn`
+ * rad in their grippers, which see each gel-frame vector turned by -turn
+ * (the contact patch is centred and round, so the turned sensor's field
+ * is the reference one turned about the image centre), with `mounting`
+ * (NULL: the reference) in the controller's options. */
+static int mounted_answer(const tactile_sensor_mounting *mounting, double turn, double velocity[3]) {
+    static const double shear[2][2] = {{2.0, -1.0}, {-2.0, -1.0}};
+    char path[1024];
+    tactile_policy *policy = NULL;
+    tactile_controller_options opts;
+    tactile_controller *c = NULL;
+    tactile_synthetic *sensor[2] = {NULL, NULL};
+    tactile_perception answer;
+    unsigned char *base[2], *current[2];
+    double cs = cos(turn), sn = sin(turn);
+    int k, ok = 1;
+    memset(&answer, 0, sizeof answer);
+    snprintf(path, sizeof path, "%s/hhd-sfe-pt.onnx", models);
+    CHECK_OK(tactile_policy_load(path, NULL, NULL, &policy));
+    CHECK_OK(tactile_controller_options_default(&opts));
+    opts.mounting = mounting;
+    CHECK_OK(tactile_controller_new(&opts, policy, &c));
+    for (k = 0; k < 2; k++) {
+        /* R(-turn) (u, v): what the turned gel's own axes see. */
+        double u = cs * shear[k][0] + sn * shear[k][1], v = -sn * shear[k][0] + cs * shear[k][1];
+        base[k] = malloc(IMAGE), current[k] = malloc(IMAGE);
+        CHECK_OK(tactile_synthetic_new(k == 0 ? TACTILE_SIDE_LEFT : TACTILE_SIDE_RIGHT, 11 + (uint64_t)k, ROWS, COLS,
+                                       &sensor[k]));
+        CHECK_OK(tactile_synthetic_read(sensor[k], base[k], IMAGE, NULL));
+        CHECK_OK(tactile_synthetic_set_load(sensor[k], u, v, 5.0, 0.0));
+        CHECK_OK(tactile_synthetic_read(sensor[k], current[k], IMAGE, NULL));
+        tactile_synthetic_free(sensor[k]);
+    }
+    CHECK_OK(tactile_controller_tare(c, base[0], base[1], IMAGE));
+    CHECK_OK(tactile_controller_feed(c, current[0], current[1], IMAGE, 1000000000ull, &answer));
+    CHECK(answer.valid);
+    ok = answer.valid != 0;
+    for (k = 0; k < 3; k++) velocity[k] = answer.velocity[k];
+    tactile_controller_free(c);
+    for (k = 0; k < 2; k++) free(base[k]), free(current[k]);
+    return ok;
+}
+
+static double distance3(const double a[3], const double b[3]) {
+    return sqrt((a[0] - b[0]) * (a[0] - b[0]) + (a[1] - b[1]) * (a[1] - b[1]) + (a[2] - b[2]) * (a[2] - b[2]));
+}
+
+/* A sensor turned 90 deg in its gripper, with the mounting saying so, gives
+ * the controller the answer the reference sensors give; ignoring the
+ * mounting, or turning the wrong way, does not. */
+static void test_sensor_mounting(void) {
+    const double quarter = 1.5707963267948966;
+    tactile_sensor_mounting turned[2], wrong[2];
+    double reference[3], corrected[3], ignored[3], backwards[3];
+    double speed, error, ignored_error, backwards_error;
+    int k;
+    CHECK_OK(tactile_sensor_mounting_default(&turned[0]));
+    CHECK(turned[0].struct_size == sizeof turned[0] && turned[0].rotation_rad == 0.0 && turned[0].gain == 1.0);
+    CHECK(tactile_sensor_mounting_default(NULL) == TACTILE_ERR_NULL_POINTER);
+    for (k = 0; k < 2; k++) {
+        CHECK_OK(tactile_sensor_mounting_default(&turned[k]));
+        turned[k].rotation_rad = quarter;
+        wrong[k] = turned[k];
+        wrong[k].rotation_rad = -quarter;
+    }
+    if (!mounted_answer(NULL, 0.0, reference) || !mounted_answer(turned, quarter, corrected) ||
+        !mounted_answer(NULL, quarter, ignored) || !mounted_answer(wrong, quarter, backwards))
+        return;
+    speed = sqrt(reference[0] * reference[0] + reference[1] * reference[1] + reference[2] * reference[2]);
+    error = distance3(corrected, reference) / speed;
+    ignored_error = distance3(ignored, reference) / speed;
+    backwards_error = distance3(backwards, reference) / speed;
+    printf("test_capi: mounting 90 deg: |v| %.4g m/s; relative error corrected %.3g, mounting ignored %.3g, "
+           "turned the wrong way %.3g\n",
+           speed, error, ignored_error, backwards_error);
+    CHECK(speed > 1e-3);
+    CHECK(error < MOUNTING_REL_ERROR);
+    /* Five times the bound: the test can tell a missing or reversed correction. */
+    CHECK(ignored_error > 5 * MOUNTING_REL_ERROR && backwards_error > 5 * MOUNTING_REL_ERROR);
+}
+
+/* The 0.1.0 header's tactile_controller_options, which ended at `robot`. */
+struct controller_options_0_1 {
+    uint32_t struct_size;
+    const tactile_pipeline_options *pipeline;
+    const tactile_shaping *shaping;
+    const tactile_robot *robot;
+};
+
+/* A caller built with the 0.1.0 header still gets a controller (ASan sees
+ * any read past its smaller struct, allocated to size); an impossible
+ * mounting, or a malformed array of them, is refused naming what is wrong. */
+static void test_mounting_options(void) {
+    char path[1024];
+    tactile_policy *policy = NULL;
+    tactile_controller *c = NULL;
+    tactile_controller_options opts;
+    tactile_sensor_mounting mounting[2];
+    struct controller_options_0_1 *old = malloc(sizeof *old);
+    snprintf(path, sizeof path, "%s/linear_hhd.onnx", fixtures);
+    CHECK(offsetof(tactile_controller_options, mounting) == sizeof *old);
+    memset(old, 0, sizeof *old);
+    old->struct_size = sizeof *old;
+    CHECK_OK(tactile_policy_load(path, NULL, NULL, &policy));
+    CHECK_OK(tactile_controller_new((const tactile_controller_options *)(const void *)old, policy, &c));
+    CHECK(c != NULL);
+    tactile_controller_free(c);
+    c = NULL;
+    free(old);
+    /* A size between the two releases' is neither. */
+    CHECK_OK(tactile_controller_options_default(&opts));
+    opts.struct_size = (uint32_t)offsetof(tactile_controller_options, mounting) + 4;
+    CHECK_OK(tactile_policy_load(path, NULL, NULL, &policy));
+    CHECK(tactile_controller_new(&opts, policy, &c) == TACTILE_ERR_INVALID_ARGUMENT && c == NULL);
+    CHECK(strstr(tactile_last_error(), "struct_size") != NULL);
+    /* Impossible mountings, named by index and side. */
+    CHECK_OK(tactile_controller_options_default(&opts));
+    CHECK(opts.mounting == NULL);
+    CHECK_OK(tactile_sensor_mounting_default(&mounting[0]));
+    CHECK_OK(tactile_sensor_mounting_default(&mounting[1]));
+    mounting[1].gain = 0.0;
+    opts.mounting = mounting;
+    CHECK_OK(tactile_policy_load(path, NULL, NULL, &policy));
+    CHECK(tactile_controller_new(&opts, policy, &c) == TACTILE_ERR_INVALID_ARGUMENT && c == NULL);
+    CHECK(strstr(tactile_last_error(), "mounting[1] (right)") != NULL && strstr(tactile_last_error(), "gain 0") != NULL);
+    mounting[1].gain = 1.0;
+    mounting[0].rotation_rad = NAN;
+    CHECK_OK(tactile_policy_load(path, NULL, NULL, &policy));
+    CHECK(tactile_controller_new(&opts, policy, &c) == TACTILE_ERR_INVALID_ARGUMENT && c == NULL);
+    CHECK(strstr(tactile_last_error(), "mounting[0] (left)") != NULL);
+    mounting[0].rotation_rad = 0.5;
+    mounting[0].struct_size = 8;
+    CHECK_OK(tactile_policy_load(path, NULL, NULL, &policy));
+    CHECK(tactile_controller_new(&opts, policy, &c) == TACTILE_ERR_INVALID_ARGUMENT && c == NULL);
+    CHECK(strstr(tactile_last_error(), "mounting[0]: struct_size 8") != NULL);
+    /* A valid turned mounting is taken. */
+    CHECK_OK(tactile_sensor_mounting_default(&mounting[0]));
+    mounting[0].rotation_rad = 0.5, mounting[0].gain = 1.6;
+    CHECK_OK(tactile_policy_load(path, NULL, NULL, &policy));
+    CHECK_OK(tactile_controller_new(&opts, policy, &c));
+    tactile_controller_free(c);
+}
+
 /* struct_size below this library's is refused; above it only with a zero
  * tail (a newer header's fields this library cannot honour are refused,
  * not ignored); a nested options struct's own size is checked too. */
@@ -734,6 +886,8 @@ int main(int argc, char **argv) {
     test_controller_step();
     test_oversized_pipeline();
     test_struct_size_rules();
+    test_sensor_mounting();
+    test_mounting_options();
     test_synthetic_and_sim();
     test_record_replay();
     if (failures) {
