@@ -164,9 +164,26 @@ inline tactile_shaping shaping_defaults() {
     return s;
 }
 
+/// How one sensor is mounted against the reference gripper: turned
+/// `rotation_rad` about the gel normal (from image u towards v), a gel
+/// `gain` times as soft. The defaults are the reference mounting.
+inline tactile_sensor_mounting sensor_mounting(double rotation_rad = 0.0, double gain = 1.0) {
+    tactile_sensor_mounting m;
+    detail::check(tactile_sensor_mounting_default(&m));
+    m.rotation_rad = rotation_rad;
+    m.gain = gain;
+    return m;
+}
+
+/// The two sensors' mountings (left, right), as
+/// `tactile_controller_options.mounting` points to: `options.mounting =
+/// mounting.data()`.
+using Mounting = std::array<tactile_sensor_mounting, 2>;
+
 /// Controller options with the library's defaults: every part NULL (the
-/// default pipeline and shaping, a Panda-like robot). Point `robot` (and
-/// `shaping`, `pipeline`) at structs that outlive the Controller's constructor.
+/// default pipeline and shaping, a Panda-like robot, the reference
+/// mounting). Point `robot` (and `shaping`, `pipeline`, `mounting`) at
+/// structs that outlive the Controller's constructor.
 inline tactile_controller_options controller_defaults() {
     tactile_controller_options o;
     detail::check(tactile_controller_options_default(&o));

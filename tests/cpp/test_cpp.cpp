@@ -199,6 +199,62 @@ void test_synthetic_threads() {
 
 }  // namespace
 
+// The shipped policy's answer to synthetic frames (left shear (2, -1) N,
+// right (-2, -1) N, 5 N grip) from sensors turned `turn` rad, which see each
+// gel vector turned by -turn, with `mounting` (NULL: the reference).
+std::array<double, 3> mounted_answer(const tactile::Mounting *mounting, double turn) {
+    const double shear[2][2] = {{2.0, -1.0}, {-2.0, -1.0}};
+    auto options = tactile::controller_defaults();
+    options.mounting = mounting ? mounting->data() : nullptr;
+    tactile::Controller controller(options, tactile::Policy::load(std::string(TACTILE_TEST_MODELS_DIR) +
+                                                                  "/hhd-sfe-pt.onnx"));
+    std::vector<uint8_t> base[2], current[2];
+    for (int k = 0; k < 2; ++k) {
+        tactile::Synthetic sensor(k == 0 ? tactile::Side::Left : tactile::Side::Right, 11 + static_cast<uint64_t>(k));
+        base[k] = sensor.read();
+        const double u = shear[k][0], v = shear[k][1];
+        sensor.set_load(std::cos(turn) * u + std::sin(turn) * v, -std::sin(turn) * u + std::cos(turn) * v, 5.0, 0.0);
+        current[k] = sensor.read();
+    }
+    controller.tare(base[0], base[1]);
+    const auto answer = controller.feed(current[0], current[1], 1000000000ull);
+    CHECK(answer.valid);
+    return {answer.velocity[0], answer.velocity[1], answer.velocity[2]};
+}
+
+// A sensor turned 90 deg with its mounting answers as the reference one:
+// relative error measured 0.068 in tests/c/test_capi.c (the same frames);
+// 1.5x margin. Ignoring the mounting (1.3) or reversing it (1.97) does not.
+void test_mounting() {
+    constexpr double MOUNTING_REL_ERROR = 0.1;
+    const double quarter = std::acos(0.0);
+    const auto reference = mounted_answer(nullptr, 0.0);
+    const double speed = std::sqrt(reference[0] * reference[0] + reference[1] * reference[1] +
+                                   reference[2] * reference[2]);
+    CHECK(speed > 1e-3);
+    auto error = [&](const std::array<double, 3> &v) {
+        double d = 0.0;
+        for (int i = 0; i < 3; ++i) d += (v[i] - reference[i]) * (v[i] - reference[i]);
+        return std::sqrt(d) / speed;
+    };
+    const tactile::Mounting turned{tactile::sensor_mounting(quarter), tactile::sensor_mounting(quarter)};
+    const tactile::Mounting backwards{tactile::sensor_mounting(-quarter), tactile::sensor_mounting(-quarter)};
+    CHECK(error(mounted_answer(&turned, quarter)) < MOUNTING_REL_ERROR);
+    CHECK(error(mounted_answer(nullptr, quarter)) > 5 * MOUNTING_REL_ERROR);
+    CHECK(error(mounted_answer(&backwards, quarter)) > 5 * MOUNTING_REL_ERROR);
+    // An impossible gain is the C API's invalid argument, naming the sensor.
+    const tactile::Mounting soft{tactile::sensor_mounting(), tactile::sensor_mounting(0.0, 20.0)};
+    auto options = tactile::controller_defaults();
+    options.mounting = soft.data();
+    try {
+        tactile::Controller bad(options, tactile::Policy::load(fixtures + "/linear_hhd.onnx"));
+        CHECK(false);
+    } catch (const tactile::Error &e) {
+        CHECK(e.status() == TACTILE_ERR_INVALID_ARGUMENT);
+        CHECK(std::string(e.what()).find("mounting[1] (right)") != std::string::npos);
+    }
+}
+
 /// The shipped policy, where the installed package says the models are.
 void test_installed_model() {
     const std::string path = std::string(TACTILE_TEST_MODELS_DIR) + "/hhd-sfe-pt.onnx";
@@ -232,6 +288,7 @@ int main(int argc, char **argv) {
     test_policy_and_controller();
     test_synthetic_threads();
     test_installed_model();
+    test_mounting();
     if (failures) {
         std::fprintf(stderr, "test_cpp: %d checks failed\n", failures);
         return 1;

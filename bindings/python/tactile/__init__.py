@@ -8,7 +8,7 @@ is $ORT_DYLIB_PATH, else the installed `onnxruntime` package's library.
 """
 
 from . import _native
-from .control import Command, Controller, robot_profile, sim_run
+from .control import Command, Controller, SensorMounting, robot_profile, sim_run
 from .errors import (
     DecodeError,
     FileError,
@@ -71,6 +71,7 @@ __all__ = [
     "Pipeline",
     "Policy",
     "SensorError",
+    "SensorMounting",
     "ShapeError",
     "Synthetic",
     "TactileError",

@@ -86,12 +86,21 @@ class Robot(ctypes.Structure):
     ]
 
 
+class SensorMounting(ctypes.Structure):
+    _fields_ = [
+        ("struct_size", ctypes.c_uint32),
+        ("rotation_rad", ctypes.c_double),
+        ("gain", ctypes.c_double),
+    ]
+
+
 class ControllerOptions(ctypes.Structure):
     _fields_ = [
         ("struct_size", ctypes.c_uint32),
         ("pipeline", ctypes.POINTER(PipelineOptions)),
         ("shaping", ctypes.POINTER(Shaping)),
         ("robot", ctypes.POINTER(Robot)),
+        ("mounting", ctypes.POINTER(SensorMounting)),  # an array of two (left, right), or NULL
     ]
 
 
@@ -187,6 +196,7 @@ STRUCTS = {
     "tactile_pipeline_options": PipelineOptions,
     "tactile_shaping": Shaping,
     "tactile_robot": Robot,
+    "tactile_sensor_mounting": SensorMounting,
     "tactile_controller_options": ControllerOptions,
     "tactile_perception": Perception,
     "tactile_robot_state": RobotState,
@@ -219,6 +229,7 @@ PROTOTYPES = {
     "tactile_version": (ctypes.c_char_p, []),
     "tactile_version_number": (ctypes.c_uint32, []),
     "tactile_shaping_default": (c_status, [P(Shaping)]),
+    "tactile_sensor_mounting_default": (c_status, [P(SensorMounting)]),
     "tactile_controller_options_default": (c_status, [P(ControllerOptions)]),
     "tactile_robot_from_profile": (c_status, [ctypes.c_char_p, P(Robot)]),
     "tactile_controller_new": (c_status, [P(ControllerOptions), policy_p, P(controller_p)]),

@@ -34,6 +34,34 @@ class Command:
     hold: str
 
 
+@dataclass(frozen=True)
+class SensorMounting:
+    """How one sensor is mounted against the reference gripper the policy
+    was trained with: turned `rotation_rad` in its gripper about the gel
+    normal (from the image's u axis, columns, towards v, rows), and a gel
+    `gain` times as soft (0.1 to 10). The default is the reference
+    mounting. The controller corrects each sensor's shear field to the
+    reference mounting before the policy."""
+
+    rotation_rad: float = 0.0
+    gain: float = 1.0
+
+
+def _mountings(mounting):
+    """The C array of two for Controller(mounting=...): None (NULL, the
+    reference), or a pair (left, right) of SensorMounting."""
+    if mounting is None:
+        return None
+    pair = tuple(mounting) if not isinstance(mounting, SensorMounting) else (mounting,)
+    if len(pair) != 2 or not all(isinstance(m, SensorMounting) for m in pair):
+        raise ValueError(f"mounting must be a pair (left, right) of SensorMounting, got {mounting!r}")
+    native = (_native.SensorMounting * 2)()
+    for slot, m in zip(native, pair):
+        check(_native.lib().tactile_sensor_mounting_default(ctypes.byref(slot)))
+        slot.rotation_rad, slot.gain = m.rotation_rad, m.gain
+    return native
+
+
 def robot_profile(name):
     """The robot fields of a simulator profile ("panda", "gantry3d",
     "lbr_med", "duaro1", "lbr_med_viscous"), as a dict to adapt and pass
@@ -69,14 +97,18 @@ class Controller(Owned):
     missing fields keep a Panda-like default). `shaping`: overrides of the
     velocity shaping and fault limits (deadband_mps, max_speed, max_accel,
     max_jerk, stale_after_s, wall_margin_m, clock_tolerance_s,
-    max_tracking_error_m, max_step_interval_s). `mode`/`representation` default to the
+    max_tracking_error_m, max_step_interval_s). `mounting`: how the sensors
+    are mounted, a pair (left, right) of SensorMounting (None: the
+    reference mounting of both; an impossible one is an
+    InvalidArgumentError naming the sensor). `mode`/`representation` default to the
     policy's (the pipeline its model declares); given, they must match it. feed()/tare() (perception) and step()/stop()/resume()
     (commands) may run on two threads at once.
     """
 
     _free_function = "tactile_controller_free"
 
-    def __init__(self, policy, robot="panda", mode=None, representation=None, shaping=None, parallel=True):
+    def __init__(self, policy, robot="panda", mode=None, representation=None, shaping=None, parallel=True,
+                 mounting=None):
         self._perception_lock = threading.Lock()  # tare/feed; step/stop/resume hold Owned._lock
         lib = _native.lib()
         options = _native.ControllerOptions()
@@ -98,6 +130,9 @@ class Controller(Owned):
         options.pipeline = ctypes.pointer(pipeline)
         options.shaping = ctypes.pointer(native_shaping)
         options.robot = ctypes.pointer(native_robot)
+        native_mounting = _mountings(mounting)  # kept alive for the call
+        if native_mounting is not None:
+            options.mounting = ctypes.cast(native_mounting, ctypes.POINTER(_native.SensorMounting))
         # Everything that can be refused here was: only now does the policy move.
         handle = _native.controller_p()
         check(lib.tactile_controller_new(ctypes.byref(options), policy._hand_over(), ctypes.byref(handle)))

@@ -667,6 +667,58 @@ def test_the_fault_limits_of_the_shaping_reach_the_controller(fixtures):
         tactile.Controller(tactile.Policy.load(fixtures.model), shaping={"struct_size": 8})
 
 
+# A sensor turned 90 deg, corrected by its mounting, against the reference
+# sensor: |v_corrected - v_reference| / |v_reference|, as in
+# tests/c/test_capi.c (the same frames): measured 0.068; 1.5x margin.
+MOUNTING_REL_ERROR = 0.1
+
+
+def mounted_answer(mounting, turn):
+    """The shipped policy's answer to synthetic frames (left shear (2, -1) N,
+    right (-2, -1) N, 5 N grip: a push along tool x and against z) from
+    sensors turned `turn` rad, which see each gel vector turned by -turn,
+    with `mounting` in the controller's options."""
+    path = tactile.models_dir() / "hhd-sfe-pt.onnx"
+    c, s = np.cos(turn), np.sin(turn)
+    bases, currents = [], []
+    for side, seed, (u, v) in (("left", 11, (2.0, -1.0)), ("right", 12, (-2.0, -1.0))):
+        with tactile.Synthetic(side, seed=seed) as sensor:
+            bases.append(sensor.read()[0])
+            sensor.set_load(shear_u=c * u + s * v, shear_v=-s * u + c * v, normal=5.0)
+            currents.append(sensor.read()[0])
+    with tactile.Controller(tactile.Policy.load(path), mounting=mounting) as controller:
+        controller.tare(*bases)
+        valid, velocity = controller.feed(*currents, 1_000_000_000)
+    assert valid
+    return velocity
+
+
+def test_a_sensor_turned_90_degrees_with_its_mounting_answers_as_the_reference_one():
+    quarter = np.pi / 2
+    reference = mounted_answer(None, 0.0)
+    speed = np.linalg.norm(reference)
+    assert speed > 1e-3
+
+    def error(velocity):
+        return np.linalg.norm(velocity - reference) / speed
+
+    turned = tactile.SensorMounting(rotation_rad=quarter)
+    assert error(mounted_answer((turned, turned), quarter)) < MOUNTING_REL_ERROR
+    # Ignoring the mounting (measured 1.3) or turning the wrong way (1.97) is far off.
+    backwards = tactile.SensorMounting(rotation_rad=-quarter)
+    assert error(mounted_answer(None, quarter)) > 5 * MOUNTING_REL_ERROR
+    assert error(mounted_answer((backwards, backwards), quarter)) > 5 * MOUNTING_REL_ERROR
+
+
+def test_an_impossible_mounting_is_refused_naming_the_sensor(fixtures):
+    reference, soft = tactile.SensorMounting(), tactile.SensorMounting(gain=0.0)
+    with pytest.raises(tactile.InvalidArgumentError, match=r"mounting\[1\] \(right\).*gain 0"):
+        tactile.Controller(tactile.Policy.load(fixtures.model), mounting=(reference, soft))
+    with pytest.raises(ValueError, match="pair"):
+        tactile.Controller(tactile.Policy.load(fixtures.model), mounting=reference)
+    assert tactile.SensorMounting() == tactile.SensorMounting(0.0, 1.0)
+
+
 # --- sensors and the simulated closed loop -----------------------------------------------------
 
 
