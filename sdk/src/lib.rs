@@ -15,6 +15,8 @@
 //! - [`embodiment`]: the [`embodiment::Embodiment`] trait, the
 //!   [`embodiment::RobotDescription`] drivers are configured from, and the
 //!   real adapters (G-code, feature `gcode`; the UDP bridge, feature `udp`).
+//! - [`description`]: robot and sensor description files (TOML): the
+//!   robot, its interface, its sensors' mounting and the shaping.
 //! - [`controller`]: the `TactileCompliance` controller: shaping, watchdog,
 //!   frames of reference, fixed-rate running.
 //! - `record`: MCAP recordings (ROS 2 messages) and their replay as sensors
@@ -68,6 +70,7 @@
 
 pub mod clock;
 pub mod controller;
+pub mod description;
 pub mod embodiment;
 pub mod error;
 pub mod fault_injection;

@@ -82,8 +82,10 @@ pub struct WorldConfig {
 
 impl WorldConfig {
     /// Defaults for `profile` pushed by `operator`: the default object
-    /// (0.3 kg, central), 30 Hz cameras, 1 ms physics.
+    /// (0.3 kg, central), 30 Hz cameras, 1 ms physics, and the profile's
+    /// velocity shaping (its file's `[shaping]`).
     pub fn new(profile: Profile, operator: Operator, pipeline: PipelineConfig) -> Self {
+        let shaping = profile.shaping;
         WorldConfig {
             profile,
             operator,
@@ -94,7 +96,7 @@ impl WorldConfig {
             start: None,
             faults: Vec::new(),
             pipeline,
-            shaping: ShapingConfig::default(),
+            shaping,
         }
     }
 }
