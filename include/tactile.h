@@ -480,7 +480,10 @@ typedef struct {
    */
   uint32_t struct_size;
   /**
-   * Robot profile name (NUL-terminated). Default "panda".
+   * Robot profile (NUL-terminated): a built-in name, the path of a
+   * description file ending in `.toml` (as `tactile_robot_from_file`
+   * reads it, with a `[simulation]` section), or `NAME` of a
+   * `NAME.toml` in `$TACTILE_PROFILES_DIR`. Default "panda".
    */
   const char *profile;
   /**
@@ -780,6 +783,27 @@ tactile_status tactile_controller_options_default(tactile_controller_options *op
  * `name` must be NUL-terminated; `robot` writable for one `tactile_robot`.
  */
 tactile_status tactile_robot_from_profile(const char *name, tactile_robot *robot);
+
+/**
+ * Reads a robot description file (TOML; see the guide's description
+ * files chapter): its robot into `robot`, and, each only when not NULL,
+ * its velocity shaping and fault limits into `shaping` and its two
+ * sensors' mountings (left, right) into `mounting`, an array of two.
+ * Every struct written gets this library's `struct_size`. Nothing is
+ * written on failure. Errors: `TACTILE_ERR_IO` for a file that cannot be
+ * read; `TACTILE_ERR_INVALID_ARGUMENT` for one that is malformed or
+ * describes an impossible robot, with the parser's message (the file, the
+ * line and the key) from `tactile_last_error`. Thread safety: any thread.
+ *
+ * # Safety
+ * `path` NUL-terminated; `robot` writable for one `tactile_robot`;
+ * `shaping` NULL or writable for one `tactile_shaping`; `mounting` NULL or
+ * writable for two `tactile_sensor_mounting`.
+ */
+tactile_status tactile_robot_from_file(const char *path,
+                                       tactile_robot *robot,
+                                       tactile_shaping *shaping,
+                                       tactile_sensor_mounting *mounting);
 
 /**
  * Builds a step-form controller around `policy`, whose ownership moves

@@ -197,6 +197,22 @@ inline tactile_robot robot_profile(const std::string &name) {
     return r;
 }
 
+/// What a robot description file says the controller needs.
+struct Description {
+    tactile_robot robot;
+    tactile_shaping shaping;
+    Mounting mounting;  ///< left, right
+};
+
+/// Reads a robot description file (TOML). A malformed file throws an Error
+/// (TACTILE_ERR_INVALID_ARGUMENT) whose message names the file, the line
+/// and the key; an unreadable one TACTILE_ERR_IO.
+inline Description robot_from_file(const std::string &path) {
+    Description d{};
+    detail::check(tactile_robot_from_file(path.c_str(), &d.robot, &d.shaping, d.mounting.data()));
+    return d;
+}
+
 /// The controller in step form: the host owns the loop and the robot.
 class Controller {
 public:

@@ -259,7 +259,10 @@ pub struct tactile_perception {
 }
 
 fn shaping_default() -> tactile_shaping {
-    let s = ShapingConfig::default();
+    shaping_of(&ShapingConfig::default())
+}
+
+fn shaping_of(s: &ShapingConfig) -> tactile_shaping {
     tactile_shaping {
         struct_size: std::mem::size_of::<tactile_shaping>() as u32,
         deadband_mps: s.deadband_mps,
@@ -499,6 +502,49 @@ pub unsafe extern "C" fn tactile_robot_from_profile(
         // SAFETY: writable as documented.
         let robot = unsafe { out(robot, "robot") }?;
         *robot = robot_of(&Profile::by_name(name)?.robot);
+        Ok(())
+    })
+}
+
+/// Reads a robot description file (TOML; see the guide's description
+/// files chapter): its robot into `robot`, and, each only when not NULL,
+/// its velocity shaping and fault limits into `shaping` and its two
+/// sensors' mountings (left, right) into `mounting`, an array of two.
+/// Every struct written gets this library's `struct_size`. Nothing is
+/// written on failure. Errors: `TACTILE_ERR_IO` for a file that cannot be
+/// read; `TACTILE_ERR_INVALID_ARGUMENT` for one that is malformed or
+/// describes an impossible robot, with the parser's message (the file, the
+/// line and the key) from `tactile_last_error`. Thread safety: any thread.
+///
+/// # Safety
+/// `path` NUL-terminated; `robot` writable for one `tactile_robot`;
+/// `shaping` NULL or writable for one `tactile_shaping`; `mounting` NULL or
+/// writable for two `tactile_sensor_mounting`.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn tactile_robot_from_file(
+    path: *const c_char,
+    robot: *mut tactile_robot,
+    shaping: *mut tactile_shaping,
+    mounting: *mut tactile_sensor_mounting,
+) -> tactile_status {
+    guard("tactile_robot_from_file", || {
+        // SAFETY: NUL-terminated as documented.
+        let path = unsafe { string(path, "path") }?;
+        // SAFETY: writable as documented; NULL is refused.
+        let robot = unsafe { out(robot, "robot") }?;
+        let profile = Profile::from_file(std::path::Path::new(path))?;
+        *robot = robot_of(&profile.robot);
+        // SAFETY: NULL or writable as documented.
+        if let Some(shaping) = unsafe { shaping.as_mut() } {
+            *shaping = shaping_of(&profile.shaping);
+        }
+        if !mounting.is_null() {
+            // SAFETY: writable for two, as documented.
+            let mounting = unsafe { crate::args::slice_mut(mounting, 2, "mounting") }?;
+            for (slot, m) in mounting.iter_mut().zip(&profile.mounting) {
+                *slot = mounting_of(m);
+            }
+        }
         Ok(())
     })
 }
@@ -868,7 +914,10 @@ pub unsafe extern "C" fn tactile_controller_resume(
 pub struct tactile_sim_options {
     /// `sizeof(tactile_sim_options)`, set by the _default function.
     pub struct_size: u32,
-    /// Robot profile name (NUL-terminated). Default "panda".
+    /// Robot profile (NUL-terminated): a built-in name, the path of a
+    /// description file ending in `.toml` (as `tactile_robot_from_file`
+    /// reads it, with a `[simulation]` section), or `NAME` of a
+    /// `NAME.toml` in `$TACTILE_PROFILES_DIR`. Default "panda".
     pub profile: *const c_char,
     /// Simulated seconds. Default 2.
     pub seconds: f64,
@@ -962,7 +1011,7 @@ pub unsafe extern "C" fn tactile_sim_run(
         // SAFETY: writable as documented.
         let report = unsafe { out(report, "report") }?;
         // SAFETY: NUL-terminated as documented.
-        let profile = Profile::by_name(unsafe { string(opts.profile, "profile") }?)?;
+        let profile = Profile::load(unsafe { string(opts.profile, "profile") }?)?;
         let declared = if policy.is_null() {
             Declared::NO_MODEL
         } else {

@@ -707,6 +707,123 @@ static void test_mounting_options(void) {
     tactile_controller_free(c);
 }
 
+/* A whole text file, NUL-terminated. */
+static char *slurp(const char *path) {
+    FILE *f = fopen(path, "rb");
+    long size;
+    char *text;
+    if (!f) {
+        fprintf(stderr, "cannot open %s\n", path);
+        exit(2);
+    }
+    fseek(f, 0, SEEK_END);
+    size = ftell(f);
+    fseek(f, 0, SEEK_SET);
+    text = malloc((size_t)size + 1);
+    if (!text || fread(text, 1, (size_t)size, f) != (size_t)size) {
+        fprintf(stderr, "cannot read %s\n", path);
+        exit(2);
+    }
+    text[size] = '\0';
+    fclose(f);
+    return text;
+}
+
+/* Writes `text` to `path` with its first `find` replaced by `replace` and
+ * `append` added at the end; returns the 1-based line of the replacement. */
+static int write_edited(const char *path, const char *text, const char *find, const char *replace,
+                        const char *append) {
+    const char *at = strstr(text, find), *p;
+    int line = 1;
+    FILE *f = fopen(path, "wb");
+    if (!at || !f) {
+        fprintf(stderr, "cannot edit %s into %s\n", find, path);
+        exit(2);
+    }
+    for (p = text; p < at; p++) line += *p == '\n';
+    fwrite(text, 1, (size_t)(at - text), f);
+    fputs(replace, f);
+    fputs(at + strlen(find), f);
+    fputs(append, f);
+    fclose(f);
+    return line;
+}
+
+/* Field by field (the padding after struct_size is no field). */
+static int shaping_equal(const tactile_shaping *a, const tactile_shaping *b) {
+    return a->struct_size == b->struct_size && a->deadband_mps == b->deadband_mps && a->max_speed == b->max_speed &&
+           a->max_accel == b->max_accel && a->max_jerk == b->max_jerk && a->stale_after_s == b->stale_after_s &&
+           a->wall_margin_m == b->wall_margin_m && a->clock_tolerance_s == b->clock_tolerance_s &&
+           a->max_tracking_error_m == b->max_tracking_error_m && a->max_step_interval_s == b->max_step_interval_s;
+}
+
+/* A description file gives the robot its built-in profile does, and the
+ * shaping and mounting it states; a malformed one is refused naming the
+ * file, the line and the key; NULL arguments are refused. */
+static void test_robot_from_file(void) {
+    char panda_path[1024], edited[1024], broken[1024], expect[1200];
+    tactile_robot from_file, from_profile;
+    tactile_shaping shaping, defaults;
+    tactile_sensor_mounting mounting[2];
+    char *panda;
+    int line;
+    snprintf(panda_path, sizeof panda_path, "%s/../profiles/panda.toml", models);
+    panda = slurp(panda_path);
+    CHECK_OK(tactile_robot_from_profile("panda", &from_profile));
+    memset(&from_file, 0xff, sizeof from_file);
+    memset(&shaping, 0xff, sizeof shaping);
+    memset(mounting, 0xff, sizeof mounting);
+    CHECK_OK(tactile_robot_from_file(panda_path, &from_file, &shaping, mounting));
+    CHECK(memcmp(&from_file, &from_profile, sizeof from_file) == 0);
+    CHECK(from_file.struct_size == sizeof from_file && from_file.rate_hz == 100.0 && from_file.max_speed == 1.7);
+    /* panda.toml has no [shaping]: the defaults; and the reference mounting. */
+    CHECK_OK(tactile_shaping_default(&defaults));
+    CHECK(shaping_equal(&shaping, &defaults));
+    CHECK(mounting[0].struct_size == sizeof mounting[0] && mounting[0].rotation_rad == 0.0 && mounting[0].gain == 1.0);
+    CHECK(mounting[1].struct_size == sizeof mounting[1] && mounting[1].rotation_rad == 0.0 && mounting[1].gain == 1.0);
+    /* shaping and mounting may be NULL. */
+    CHECK_OK(tactile_robot_from_file(panda_path, &from_file, NULL, NULL));
+    CHECK(memcmp(&from_file, &from_profile, sizeof from_file) == 0);
+    /* A left sensor turned 90 deg with a softer gel, and a speed limit. */
+    snprintf(edited, sizeof edited, "%s/panda_turned.toml", fixtures);
+    write_edited(edited, panda, "rotation = \"0 deg\"\ngain = 1.0", "rotation = \"90 deg\"\ngain = 1.5",
+                 "\n[shaping]\nmax_speed = \"100 mm/s\"\n");
+    CHECK_OK(tactile_robot_from_file(edited, &from_file, &shaping, mounting));
+    CHECK(fabs(mounting[0].rotation_rad - 1.5707963267948966) < 1e-12 && mounting[0].gain == 1.5);
+    CHECK(mounting[1].rotation_rad == 0.0 && mounting[1].gain == 1.0);
+    CHECK(fabs(shaping.max_speed - 0.1) < 1e-12 && shaping.max_accel == defaults.max_accel);
+    /* A value that is no rate: the status, and the file, line and key. */
+    snprintf(broken, sizeof broken, "%s/panda_broken.toml", fixtures);
+    line = write_edited(broken, panda, "rate = \"100 Hz\"", "rate = \"100 parsecs\"", "");
+    memcpy(&from_profile, &from_file, sizeof from_file);
+    CHECK(tactile_robot_from_file(broken, &from_file, &shaping, mounting) == TACTILE_ERR_INVALID_ARGUMENT);
+    snprintf(expect, sizeof expect, "%s:%d:", broken, line);
+    CHECK(strstr(tactile_last_error(), expect) != NULL);
+    CHECK(strstr(tactile_last_error(), "rate") != NULL);
+    CHECK(memcmp(&from_file, &from_profile, sizeof from_file) == 0); /* nothing written */
+    CHECK(tactile_robot_from_file("/nonexistent/robot.toml", &from_file, NULL, NULL) == TACTILE_ERR_IO);
+    CHECK(strstr(tactile_last_error(), "/nonexistent/robot.toml") != NULL);
+    CHECK(tactile_robot_from_file(NULL, &from_file, NULL, NULL) == TACTILE_ERR_NULL_POINTER);
+    CHECK(tactile_robot_from_file(panda_path, NULL, &shaping, mounting) == TACTILE_ERR_NULL_POINTER);
+    /* The run form takes a description file as its profile. */
+    {
+        tactile_sim_options sim;
+        tactile_sim_report by_name, by_file;
+        CHECK_OK(tactile_sim_options_default(&sim));
+        sim.seconds = 0.3;
+        sim.mode = TACTILE_MODE_FAST;
+        CHECK_OK(tactile_sim_run(&sim, NULL, &by_name));
+        sim.profile = panda_path;
+        CHECK_OK(tactile_sim_run(&sim, NULL, &by_file));
+        CHECK(by_file.ticks == by_name.ticks && by_file.ticks == 30);
+        CHECK(memcmp(by_file.final_position, by_name.final_position, sizeof by_file.final_position) == 0);
+        sim.profile = broken;
+        CHECK(tactile_sim_run(&sim, NULL, &by_file) == TACTILE_ERR_INVALID_ARGUMENT);
+        CHECK(strstr(tactile_last_error(), expect) != NULL);
+    }
+    free(panda);
+}
+
 /* struct_size below this library's is refused; above it only with a zero
  * tail (a newer header's fields this library cannot honour are refused,
  * not ignored); a nested options struct's own size is checked too. */
@@ -888,6 +1005,7 @@ int main(int argc, char **argv) {
     test_struct_size_rules();
     test_sensor_mounting();
     test_mounting_options();
+    test_robot_from_file();
     test_synthetic_and_sim();
     test_record_replay();
     if (failures) {

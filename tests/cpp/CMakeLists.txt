@@ -9,6 +9,7 @@ find_package(Threads REQUIRED)
 add_compile_options(-Wall -Wextra -Werror -pedantic)
 add_executable(test_cpp test_cpp.cpp)
 target_link_libraries(test_cpp PRIVATE tactile::tactile Threads::Threads)
-target_compile_definitions(test_cpp PRIVATE TACTILE_TEST_MODELS_DIR="${TACTILE_MODELS_DIR}")
+target_compile_definitions(test_cpp PRIVATE TACTILE_TEST_MODELS_DIR="${TACTILE_MODELS_DIR}"
+                           TACTILE_TEST_PROFILES_DIR="${CMAKE_CURRENT_SOURCE_DIR}/../../profiles")
 add_executable(pipeline_step_cpp ../../examples/cpp/pipeline_step.cpp)
 target_link_libraries(pipeline_step_cpp PRIVATE tactile::tactile)

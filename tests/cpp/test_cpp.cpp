@@ -255,6 +255,35 @@ void test_mounting() {
     }
 }
 
+// The shipped panda.toml gives the built-in profile's robot; a malformed
+// copy throws naming the file and the line.
+void test_robot_from_file() {
+    const std::string panda = std::string(TACTILE_TEST_PROFILES_DIR) + "/panda.toml";
+    const auto d = tactile::robot_from_file(panda);
+    const auto profile = tactile::robot_profile("panda");
+    CHECK(std::memcmp(&d.robot, &profile, sizeof profile) == 0);
+    const auto defaults = tactile::shaping_defaults();
+    CHECK(d.shaping.max_speed == defaults.max_speed && d.shaping.max_tracking_error_m == defaults.max_tracking_error_m);
+    for (const auto &m : d.mounting) CHECK(m.struct_size == sizeof m && m.rotation_rad == 0.0 && m.gain == 1.0);
+    std::ifstream in(panda);
+    std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    const std::string rate = "rate = \"100 Hz\"";
+    const auto at = text.find(rate);
+    CHECK(at != std::string::npos);
+    const auto line = 1 + std::count(text.begin(), text.begin() + static_cast<std::ptrdiff_t>(at), '\n');
+    const std::string broken = fixtures + "/panda_broken_cpp.toml";
+    std::ofstream(broken) << text.substr(0, at) << "rate = \"100 m\"" << text.substr(at + rate.size());
+    try {
+        tactile::robot_from_file(broken);
+        CHECK(false);
+    } catch (const tactile::Error &e) {
+        CHECK(e.status() == TACTILE_ERR_INVALID_ARGUMENT);
+        CHECK(std::string(e.what()).find(broken + ":" + std::to_string(line) + ":") != std::string::npos);
+        CHECK(std::string(e.what()).find("robot.rate") != std::string::npos);
+    }
+    CHECK(status_of([&] { tactile::robot_from_file(fixtures + "/no-such-robot.toml"); }) == TACTILE_ERR_IO);
+}
+
 /// The shipped policy, where the installed package says the models are.
 void test_installed_model() {
     const std::string path = std::string(TACTILE_TEST_MODELS_DIR) + "/hhd-sfe-pt.onnx";
@@ -289,6 +318,7 @@ int main(int argc, char **argv) {
     test_synthetic_threads();
     test_installed_model();
     test_mounting();
+    test_robot_from_file();
     if (failures) {
         std::fprintf(stderr, "test_cpp: %d checks failed\n", failures);
         return 1;

@@ -8,7 +8,7 @@ is $ORT_DYLIB_PATH, else the installed `onnxruntime` package's library.
 """
 
 from . import _native
-from .control import Command, Controller, SensorMounting, robot_profile, sim_run
+from .control import Command, Controller, Description, SensorMounting, robot_from_file, robot_profile, sim_run
 from .errors import (
     DecodeError,
     FileError,
@@ -56,6 +56,7 @@ __all__ = [
     "Command",
     "Controller",
     "DecodeError",
+    "Description",
     "FileError",
     "FrameInfo",
     "InternalError",
@@ -77,6 +78,7 @@ __all__ = [
     "TactileError",
     "UnsynchronisedError",
     "models_dir",
+    "robot_from_file",
     "robot_profile",
     "sim_run",
     "version",

@@ -232,6 +232,7 @@ PROTOTYPES = {
     "tactile_sensor_mounting_default": (c_status, [P(SensorMounting)]),
     "tactile_controller_options_default": (c_status, [P(ControllerOptions)]),
     "tactile_robot_from_profile": (c_status, [ctypes.c_char_p, P(Robot)]),
+    "tactile_robot_from_file": (c_status, [ctypes.c_char_p, P(Robot), P(Shaping), P(SensorMounting)]),
     "tactile_controller_new": (c_status, [P(ControllerOptions), policy_p, P(controller_p)]),
     "tactile_controller_free": (None, [controller_p]),
     "tactile_controller_tare": (c_status, [controller_p, c_uint8_p, c_uint8_p, ctypes.c_size_t]),

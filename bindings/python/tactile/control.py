@@ -62,17 +62,49 @@ def _mountings(mounting):
     return native
 
 
+def _robot_fields(robot):
+    """A native tactile_robot as the dict Controller(robot=...) takes."""
+    fields = {field: getattr(robot, field) for field, _ in _native.Robot._fields_ if field != "struct_size"}
+    fields["command_kind"] = _native.COMMAND_KINDS[robot.command_kind]
+    for field in _ROBOT_VECTORS:
+        fields[field] = tuple(fields[field])
+    return fields
+
+
 def robot_profile(name):
     """The robot fields of a simulator profile ("panda", "gantry3d",
     "lbr_med", "duaro1", "lbr_med_viscous"), as a dict to adapt and pass
     to Controller(robot=...)."""
     robot = _native.Robot()
     check(_native.lib().tactile_robot_from_profile(name.encode(), ctypes.byref(robot)))
-    fields = {field: getattr(robot, field) for field, _ in _native.Robot._fields_ if field != "struct_size"}
-    fields["command_kind"] = _native.COMMAND_KINDS[robot.command_kind]
-    for field in _ROBOT_VECTORS:
-        fields[field] = tuple(fields[field])
-    return fields
+    return _robot_fields(robot)
+
+
+@dataclass(frozen=True)
+class Description:
+    """What a robot description file says the controller needs: `robot`
+    and `shaping` as the dicts Controller(robot=..., shaping=...) takes,
+    and `mounting`, the pair (left, right) of SensorMounting for
+    Controller(mounting=...)."""
+
+    robot: dict
+    shaping: dict
+    mounting: tuple
+
+
+def robot_from_file(path):
+    """Reads a robot description file (TOML): a Description. A malformed
+    file raises InvalidArgumentError whose message names the file, the line
+    and the key; an unreadable one FileError."""
+    robot, shaping = _native.Robot(), _native.Shaping()
+    mounting = (_native.SensorMounting * 2)()
+    check(_native.lib().tactile_robot_from_file(os.fsencode(path), ctypes.byref(robot), ctypes.byref(shaping),
+                                                mounting))
+    return Description(
+        robot=_robot_fields(robot),
+        shaping={field: getattr(shaping, field) for field, _ in _native.Shaping._fields_ if field != "struct_size"},
+        mounting=tuple(SensorMounting(m.rotation_rad, m.gain) for m in mounting),
+    )
 
 
 def _set_fields(struct, fields, what):
@@ -93,8 +125,8 @@ class Controller(Owned):
     Policy object is closed from then on, even if the library refuses to
     build the controller (arguments refused in Python leave it usable).
 
-    `robot`: a profile name or a dict of robot fields (see robot_profile;
-    missing fields keep a Panda-like default). `shaping`: overrides of the
+    `robot`: a profile name or a dict of robot fields (see robot_profile
+    and robot_from_file; missing fields keep a Panda-like default). `shaping`: overrides of the
     velocity shaping and fault limits (deadband_mps, max_speed, max_accel,
     max_jerk, stale_after_s, wall_margin_m, clock_tolerance_s,
     max_tracking_error_m, max_step_interval_s). `mounting`: how the sensors
@@ -250,7 +282,8 @@ def sim_run(profile="panda", seconds=2.0, push=(3.0, 0.0, 0.0), goal=None, seed=
     (tool frame, N) or, given `goal` (base frame, m), guides there.
     `stale_sensor_at_s` stops the sensors then. `mode`: the policy's by
     default (compat for the reference policy); with a policy, another one
-    is a ModelError. Returns the report as a dict; `stopped_within_ms` is
+    is a ModelError. `profile` is a built-in name or the path of a
+    description file ending in .toml. Returns the report as a dict; `stopped_within_ms` is
     None when no fault stopped the robot."""
     lib = _native.lib()
     if policy is None:
@@ -262,7 +295,7 @@ def sim_run(profile="panda", seconds=2.0, push=(3.0, 0.0, 0.0), goal=None, seed=
             os.environ.setdefault(_native.ORT_ENV, onnxruntime)
     options = _native.SimOptions()
     check(lib.tactile_sim_options_default(ctypes.byref(options)))
-    profile_name = profile.encode()  # kept alive for the call
+    profile_name = os.fsencode(profile)  # kept alive for the call
     options.profile = profile_name
     options.seconds = seconds
     options.push = vector(push, 3, "push")

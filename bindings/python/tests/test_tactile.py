@@ -719,6 +719,43 @@ def test_an_impossible_mounting_is_refused_naming_the_sensor(fixtures):
     assert tactile.SensorMounting() == tactile.SensorMounting(0.0, 1.0)
 
 
+def test_a_description_file_gives_the_robot_shaping_and_mounting(repo, tmp_path):
+    panda = repo / "profiles" / "panda.toml"
+    described = tactile.robot_from_file(panda)
+    assert described.robot == tactile.robot_profile("panda")
+    with tactile.Controller(tactile.Policy.load(tactile.models_dir() / "hhd-sfe-pt.onnx")) as c:
+        assert c.rate_hz == described.robot["rate_hz"] == 100.0
+    assert described.shaping["max_speed"] == 0.15 and described.shaping["max_tracking_error_m"] == 0.05
+    assert described.mounting == (tactile.SensorMounting(), tactile.SensorMounting())
+    # A right sensor turned -30 deg with a stiffer gel, and a slower comfort limit.
+    text = panda.read_text()
+    last = text.rindex('rotation = "0 deg"\ngain = 1.0')
+    edited = tmp_path / "turned.toml"
+    edited.write_text(text[:last] + 'rotation = "-30 deg"\ngain = 0.8' + text[last + 28:]
+                      + '\n[shaping]\nmax_speed = "50 mm/s"\n')
+    turned = tactile.robot_from_file(edited)
+    assert turned.mounting[0] == tactile.SensorMounting()
+    assert turned.mounting[1].rotation_rad == pytest.approx(-np.pi / 6, abs=1e-12) and turned.mounting[1].gain == 0.8
+    assert turned.shaping["max_speed"] == pytest.approx(0.05, abs=1e-12)
+    with tactile.Controller(tactile.Policy.load(tactile.models_dir() / "hhd-sfe-pt.onnx"), robot=turned.robot,
+                            shaping=turned.shaping, mounting=turned.mounting):
+        pass
+    # A malformed value: the status's exception, naming the file, line and key.
+    line = text[: text.index('rate = "100 Hz"')].count("\n") + 1
+    broken = tmp_path / "broken.toml"
+    broken.write_text(text.replace('rate = "100 Hz"', 'rate = "fast"', 1))
+    with pytest.raises(tactile.InvalidArgumentError, match=re.escape(f"{broken}:{line}:") + ".*rate"):
+        tactile.robot_from_file(broken)
+    with pytest.raises(tactile.FileError, match="nowhere.toml"):
+        tactile.robot_from_file(tmp_path / "nowhere.toml")
+    # The run form takes the file as its profile.
+    by_name, by_file = (tactile.sim_run(p, seconds=0.3, mode="fast") for p in ("panda", panda))
+    wall_clock = ("tick_p99_us", "missed_deadlines")
+    assert {k: v for k, v in by_file.items() if k not in wall_clock} == \
+        {k: v for k, v in by_name.items() if k not in wall_clock}
+    assert by_file["ticks"] == 30
+
+
 # --- sensors and the simulated closed loop -----------------------------------------------------
 
 
