@@ -15,6 +15,8 @@
 //! - [`embodiment`]: the [`embodiment::Embodiment`] trait, the
 //!   [`embodiment::RobotDescription`] drivers are configured from, and the
 //!   real adapters (G-code, feature `gcode`; the UDP bridge, feature `udp`).
+//! - [`calibration`]: each sensor's mounting (turn and gel gain) from its
+//!   shear field under a known weight and pushes, as a guided procedure.
 //! - [`description`]: robot and sensor description files (TOML): the
 //!   robot, its interface, its sensors' mounting and the shaping.
 //! - [`controller`]: the `TactileCompliance` controller: shaping, watchdog,
@@ -68,6 +70,7 @@
 
 #![deny(missing_docs)]
 
+pub mod calibration;
 pub mod clock;
 pub mod controller;
 pub mod description;

@@ -21,6 +21,7 @@
 //! sensor's mounting, so the policy sees what a real GelSlim would.
 
 pub mod bench;
+pub mod calibration;
 mod demo;
 pub mod embodiment;
 pub mod eval;

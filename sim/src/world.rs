@@ -224,6 +224,9 @@ pub struct World {
     last_velocity: Vector3<f64>,
     acceleration: Vector3<f64>,
     human_force: Vector3<f64>,
+    /// A force on the object besides the operator's (a calibration
+    /// weight, a scripted hand), base frame, N.
+    external_force: Vector3<f64>,
     time_ns: u64,
     frames: u64,
 }
@@ -275,6 +278,7 @@ impl World {
             last_velocity: Vector3::zeros(),
             acceleration: Vector3::zeros(),
             human_force: Vector3::zeros(),
+            external_force: Vector3::zeros(),
             time_ns: 0,
             frames: 0,
             config,
@@ -345,7 +349,14 @@ impl World {
     /// The same in the base frame: the human's force less what the object's
     /// inertia takes.
     fn finger_force_base(&self) -> Vector3<f64> {
-        self.human_force - self.acceleration * self.config.object.mass_kg
+        self.human_force + self.external_force - self.acceleration * self.config.object.mass_kg
+    }
+
+    /// Sets a force on the object besides the operator's, base frame, N
+    /// (a weight hung from it, a scripted hand): the fingers feel it from
+    /// the next frame, and a compliant robot is moved by it.
+    pub fn set_external_force(&mut self, force_base: Vector3<f64>) {
+        self.external_force = force_base;
     }
 
     /// The human's force on the object now, base frame, N.

@@ -13,6 +13,16 @@
 //! divergence) seen by a sensor turned 90° would become a twist (a curl),
 //! and the HHD would put it in the other channel. The correction runs on
 //! the grid before the HHD, so the decomposition sees the reference field.
+//!
+//! The grid's last row and column are block means over zero padding (320
+//! rows make 13 cells of 25, the last with 20 real rows; 427 columns make
+//! 18, the last with 2), so their values are diluted. The correction
+//! resamples the undiluted field of the cells that are at least half real
+//! and dilutes each output cell as the reference pipeline would have: a
+//! turned sensor's near-empty edge column is not spread into the middle,
+//! and the reference's own is reproduced. Where a turned cell centre falls
+//! outside the sensor's view (the corners of a non-square grid turned
+//! by 90°), the nearest seen value stands in.
 
 use super::BLOCK;
 use crate::error::{Error, Result};
@@ -104,6 +114,17 @@ impl MountingCorrection {
             return Ok(None);
         }
         let (s, c) = mounting.rotation_rad.sin_cos();
+        // The real fraction of each cell along an axis, and the last cell
+        // that is at least half real.
+        let fraction =
+            |i: usize, len: usize| (len.saturating_sub(i * BLOCK)).min(BLOCK) as f64 / BLOCK as f64;
+        let last_valid = |cells: usize, len: usize| {
+            (0..cells)
+                .rev()
+                .find(|&i| fraction(i, len) >= 0.5)
+                .unwrap_or(0)
+        };
+        let (last_r, last_k) = (last_valid(grid_rows, rows), last_valid(grid_cols, cols));
         // Cell centres in pixels, and the image centre turned about.
         let half = (BLOCK as f64 - 1.0) / 2.0;
         let (cu, cv) = ((cols as f64 - 1.0) / 2.0, (rows as f64 - 1.0) / 2.0);
@@ -117,19 +138,24 @@ impl MountingCorrection {
                 // R(−θ) p: where the reference cell's material is in the
                 // turned sensor's image.
                 let (su, sv) = (cu + c * du + s * dv, cv - s * du + c * dv);
-                let gk = ((su - half) / BLOCK as f64).clamp(0.0, (grid_cols - 1) as f64);
-                let gr = ((sv - half) / BLOCK as f64).clamp(0.0, (grid_rows - 1) as f64);
+                let gk = ((su - half) / BLOCK as f64).clamp(0.0, last_k as f64);
+                let gr = ((sv - half) / BLOCK as f64).clamp(0.0, last_r as f64);
                 let (k0, r0) = (gk.floor() as usize, gr.floor() as usize);
-                let (k1, r1) = ((k0 + 1).min(grid_cols - 1), (r0 + 1).min(grid_rows - 1));
+                let (k1, r1) = ((k0 + 1).min(last_k), (r0 + 1).min(last_r));
                 let (ak, ar) = (gk - k0 as f64, gr - r0 as f64);
                 let at = |r: usize, k: usize| (r * grid_cols + k) as u32;
+                // Undilute each source cell, dilute as the output cell is.
+                let out = fraction(r, rows) * fraction(k, cols);
+                let w = |r: usize, k: usize, a: f64| {
+                    (a * out / (fraction(r, rows) * fraction(k, cols))) as f32
+                };
                 taps.push(Tap {
                     cells: [at(r0, k0), at(r0, k1), at(r1, k0), at(r1, k1)],
                     weights: [
-                        ((1.0 - ak) * (1.0 - ar)) as f32,
-                        (ak * (1.0 - ar)) as f32,
-                        ((1.0 - ak) * ar) as f32,
-                        (ak * ar) as f32,
+                        w(r0, k0, (1.0 - ak) * (1.0 - ar)),
+                        w(r0, k1, ak * (1.0 - ar)),
+                        w(r1, k0, (1.0 - ak) * ar),
+                        w(r1, k1, ak * ar),
                     ],
                 });
             }
