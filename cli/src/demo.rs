@@ -19,6 +19,7 @@ use tactile_sim::profile::Profile;
 
 use crate::models::resolve;
 use crate::output::print_text;
+use crate::parse::{check_sensor_sizes, is_description_file, sim_profile, simulated};
 use crate::plot::{TableRow, draw_tables, draw_trajectories, register_font};
 
 /// Runs the goal-reaching evaluation of the paper (§4.B) on the simulated
@@ -54,6 +55,11 @@ pub struct Args {
     /// Folder for the report and the pictures.
     #[arg(long, default_value = "out/demo")]
     out: PathBuf,
+    /// The robots, replacing the four students: `sim:PROFILE`,
+    /// `sim:FILE.toml` or `FILE.toml` (description files with a
+    /// [simulation] section). Repeatable, or comma-separated.
+    #[arg(long, value_name = "sim:PROFILE|FILE.toml", value_delimiter = ',')]
+    embodiment: Vec<String>,
 }
 
 /// A method under evaluation: a name, a model, and the pipeline it
@@ -95,7 +101,7 @@ const COLUMN: [&str; 4] = ["LBR Med", "Panda", "3D Gantry", "duAro1"];
 
 #[derive(Serialize)]
 struct Cell {
-    embodiment: &'static str,
+    embodiment: String,
     frechet_mm_mean: f64,
     frechet_mm_std: f64,
     success_rate: f64,
@@ -145,10 +151,19 @@ pub fn run(args: &Args) -> Result<()> {
         ))?;
         methods.insert(1, method("linear-SF", &linear)?);
     }
-    let profiles: Vec<Profile> = STUDENTS
-        .iter()
-        .map(|n| Profile::by_name(n))
-        .collect::<Result<_, _>>()?;
+    let profiles = robots(&args.embodiment)?;
+    for profile in &profiles {
+        for m in &methods {
+            check_sensor_sizes(profile, &m.pipeline)
+                .with_context(|| format!("method {}", m.name))?;
+        }
+    }
+    // Table columns: the paper's names for the students, else the files' robots.
+    let columns: Vec<String> = if args.embodiment.is_empty() {
+        COLUMN.iter().map(|c| c.to_string()).collect()
+    } else {
+        profiles.iter().map(|p| p.robot.name.clone()).collect()
+    };
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
 
@@ -224,7 +239,7 @@ pub fn run(args: &Args) -> Result<()> {
                     let std = (f.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / 3.0).sqrt();
                     let ok = (0..3).filter(|&g| at(m, p, g).metrics.success).count();
                     Cell {
-                        embodiment: STUDENTS[p],
+                        embodiment: profiles[p].robot.name.clone(),
                         frechet_mm_mean: mean,
                         frechet_mm_std: std,
                         success_rate: ok as f64 / 3.0,
@@ -249,7 +264,7 @@ pub fn run(args: &Args) -> Result<()> {
         .zip(&trials)
         .map(|(&(m, p, g), t)| TrialEntry {
             method: &methods[m].name,
-            embodiment: STUDENTS[p],
+            embodiment: &profiles[p].robot.name,
             goal_index: g,
             goal: t.trajectory.goal,
             trial: t,
@@ -291,16 +306,45 @@ pub fn run(args: &Args) -> Result<()> {
             success_pct: r.cells.iter().map(|c| c.success_rate * 100.0).collect(),
         })
         .collect();
-    draw_tables(&args.out.join("tables.svg"), &COLUMN, &bars)?;
-    print_text(&tables_text(&rows, &args.out))
+    let column_names: Vec<&str> = columns.iter().map(String::as_str).collect();
+    draw_tables(&args.out.join("tables.svg"), &column_names, &bars)?;
+    print_text(&tables_text(&rows, &column_names, &args.out))
 }
 
-fn tables_text(rows: &[Row], out: &Path) -> String {
+/// The robots of `--embodiment` (default: the four students), each one
+/// that can be simulated and is not the demonstration robot.
+fn robots(specs: &[String]) -> Result<Vec<Profile>> {
+    if specs.is_empty() {
+        return Ok(STUDENTS
+            .iter()
+            .map(|n| Profile::by_name(n))
+            .collect::<Result<_, _>>()?);
+    }
+    specs
+        .iter()
+        .map(|spec| {
+            let profile = if is_description_file(spec) {
+                simulated(Profile::from_file(Path::new(spec))?, spec)?
+            } else {
+                sim_profile(spec)?
+            };
+            if profile.viscous.is_some() {
+                bail!(
+                    "--embodiment {spec}: {} is the demonstration robot; the demo drives students",
+                    profile.robot.name
+                );
+            }
+            Ok(profile)
+        })
+        .collect()
+}
+
+fn tables_text(rows: &[Row], columns: &[&str], out: &Path) -> String {
     let mut t = String::from(
         "Table I. Fréchet distance from the straight-line path (mm), lower is better; mean ± std over 3 goals\n",
     );
     t += &format!("{:<12}", "Method");
-    for c in COLUMN {
+    for c in columns {
         t += &format!("{c:>16}");
     }
     t += "\n";
@@ -317,7 +361,7 @@ fn tables_text(rows: &[Row], out: &Path) -> String {
     t +=
         "\nTable II. Task success rate (%), higher is better; mean over 3 goals (15 % tolerance)\n";
     t += &format!("{:<12}", "Method");
-    for c in COLUMN {
+    for c in columns {
         t += &format!("{c:>16}");
     }
     t += &format!("{:>12}\n", "all");

@@ -12,7 +12,7 @@ use tactile_sim::eval::{Aggregate, TrialReport, TrialSpec, goals, run_trial};
 
 use crate::models::closed_loop_policy;
 use crate::output::{print_json, print_text};
-use crate::parse::sim_profile;
+use crate::parse::{check_sensor_sizes, sim_profile};
 use crate::perceive::shear;
 use crate::plot::{draw_fields, draw_metrics, draw_trajectories, register_font};
 
@@ -28,8 +28,9 @@ use crate::plot::{draw_fields, draw_metrics, draw_trajectories, register_font};
 /// report.json.
 #[derive(clap::Args)]
 pub struct Args {
-    /// The robot: `sim:PROFILE` (panda, gantry3d, lbr_med, duaro1).
-    #[arg(long, value_name = "sim:PROFILE")]
+    /// The robot: `sim:PROFILE` (panda, gantry3d, lbr_med, duaro1) or
+    /// `sim:FILE.toml`, a description file with a [simulation] section.
+    #[arg(long, value_name = "sim:PROFILE|sim:FILE.toml")]
     embodiment: String,
     /// Which of the embodiment's three goals.
     #[arg(long, value_parser = clap::value_parser!(u8).range(0..3))]
@@ -84,6 +85,7 @@ pub fn run(args: &Args) -> Result<()> {
     let goal = goals(&profile.robot.workspace)[args.goal as usize];
     let loaded = closed_loop_policy(args.policy.as_deref(), args.mode, &profile.grasp)?;
     let (mut policy, pipeline, policy_name) = (loaded.policy, loaded.pipeline, loaded.name);
+    check_sensor_sizes(&profile, &pipeline)?;
     if let Some(dir) = &args.out {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }

@@ -12,6 +12,7 @@ mod gantry;
 mod hhd;
 mod metrics;
 mod policy;
+mod profile;
 mod record;
 mod run;
 mod shear;
@@ -45,6 +46,7 @@ enum Command {
     Demo(demo::Args),
     Fields(fields::Args),
     Policy(policy::Args),
+    Profile(profile::Args),
     Run(run::Args),
     Metrics(metrics::Args),
     Record(record::RecordArgs),
@@ -77,6 +79,7 @@ fn main() -> ExitCode {
         Command::Demo(args) => demo::run(&args),
         Command::Fields(args) => fields::run(&args),
         Command::Policy(args) => policy::run(&args),
+        Command::Profile(args) => profile::run(&args),
         Command::Run(args) => run::run(&args),
         Command::Metrics(args) => metrics::run(&args),
         Command::Record(args) => record::record(&args),
@@ -99,7 +102,7 @@ fn main() -> ExitCode {
 #[cfg(test)]
 mod tests {
     /// Every subcommand module, with its source.
-    const SUBCOMMANDS: [(&str, &str); 12] = [
+    const SUBCOMMANDS: [(&str, &str); 13] = [
         ("bench", include_str!("bench.rs")),
         ("bridge", include_str!("bridge.rs")),
         ("demo", include_str!("demo.rs")),
@@ -109,6 +112,7 @@ mod tests {
         ("hhd", include_str!("hhd.rs")),
         ("metrics", include_str!("metrics.rs")),
         ("policy", include_str!("policy.rs")),
+        ("profile", include_str!("profile.rs")),
         ("record", include_str!("record.rs")),
         ("run", include_str!("run.rs")),
         ("shear", include_str!("shear.rs")),

@@ -1,9 +1,11 @@
 //! Values of command-line arguments: vectors (`3,0,0`), sizes (`80x107`)
-//! and embodiment specs (`sim:panda`, `gcode:PORT,...`).
+//! and embodiment specs (`sim:panda`, `sim:robot.toml`, `gcode:PORT,...`,
+//! a description file `robot.toml`).
 
 use anyhow::{Context, Result, bail};
 use nalgebra::Vector3;
 use tactile::embodiment::gcode::GcodeConfig;
+use tactile::perception::PipelineConfig;
 use tactile_sim::profile::Profile;
 
 /// Three finite numbers separated by commas; `what` names the argument.
@@ -26,12 +28,43 @@ pub fn size(s: &str) -> Option<(usize, usize)> {
     (h > 0 && w > 0).then_some((h, w))
 }
 
-/// The profile of `sim:PROFILE`.
+/// The profile of `sim:PROFILE`: a built-in name, or a description file
+/// (`sim:robot.toml`) whose `[simulation]` section says how to simulate it.
 pub fn sim_profile(spec: &str) -> Result<Profile> {
     let name = spec.strip_prefix("sim:").with_context(|| {
-        format!("--embodiment {spec:?}: only simulated robots here, as sim:PROFILE")
+        format!(
+            "--embodiment {spec:?}: only simulated robots here, as sim:PROFILE or sim:FILE.toml"
+        )
     })?;
-    Ok(Profile::by_name(name)?)
+    simulated(Profile::load(name)?, name)
+}
+
+/// `profile`, if it can be simulated (its file has `[simulation]`).
+pub fn simulated(profile: Profile, origin: &str) -> Result<Profile> {
+    if !profile.has_simulation {
+        bail!(
+            "{origin}: no [simulation] section, so the robot cannot be simulated (sim: runs need \
+             its latency, lag and sensors; docs/src/description-files.md)"
+        );
+    }
+    Ok(profile)
+}
+
+/// Whether `spec` names a description file (`robot.toml`) rather than a
+/// `KIND:...` embodiment.
+pub fn is_description_file(spec: &str) -> bool {
+    spec.ends_with(".toml") && !spec.starts_with("sim:")
+}
+
+/// Checks that both sensors' image size in `profile`'s file is the one
+/// the policy's pipeline takes.
+pub fn check_sensor_sizes(profile: &Profile, pipeline: &PipelineConfig) -> Result<()> {
+    for (input, side) in profile.sensor_inputs.iter().zip(["left", "right"]) {
+        input
+            .check_size(side, pipeline.image_rows, pipeline.image_cols)
+            .with_context(|| format!("profile {}", profile.robot.name))?;
+    }
+    Ok(())
 }
 
 /// The adapter's configuration from `gcode:PORT[,baud=B][,window=W][,cadence_ms=C]`;

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use serde::Serialize;
+use tactile::description::Interface;
 use tactile::embodiment::gcode::{GcodeConfig, GcodeGantry};
 use tactile::embodiment::udp::bridge::keyfile;
 use tactile::embodiment::udp::bridge::wire::{Psk, ReceiverState};
@@ -19,7 +20,9 @@ use tactile_sim::{
 
 use crate::models::closed_loop_policy;
 use crate::output::{print_json, print_text};
-use crate::parse::{gcode_config, sim_profile, vector};
+use crate::parse::{
+    check_sensor_sizes, gcode_config, is_description_file, sim_profile, simulated, vector,
+};
 
 /// Closed loop in the simulated world: synthetic GelSlims on a simulated
 /// robot, perception, the policy and the TactileCompliance controller.
@@ -42,18 +45,25 @@ use crate::parse::{gcode_config, sim_profile, vector};
 #[derive(clap::Args)]
 pub struct Args {
     /// The robot: `sim:PROFILE` with PROFILE one of panda, gantry3d,
-    /// lbr_med, duaro1, lbr_med_viscous; a real G-code gantry (Marlin),
+    /// lbr_med, duaro1, lbr_med_viscous, or `sim:FILE.toml`, a description
+    /// file simulated (its [simulation] section); `FILE.toml`, a
+    /// description file whose [robot.interface] says how the robot is
+    /// reached (sim, gcode or udp); a real G-code gantry (Marlin),
     /// `gcode:PORT[,baud=B][,window=W][,cadence_ms=C]`, run in real time
     /// with the gantry3d profile's box and grasp (the simulated operator
     /// and sensors take the position the gantry reports, M114); or
     /// `udp:ADDR:PORT`, a robot behind the firmware bridge (--profile).
-    #[arg(long, value_name = "sim:PROFILE|gcode:PORT|udp:ADDR:PORT")]
+    #[arg(
+        long,
+        value_name = "sim:PROFILE|sim:FILE.toml|FILE.toml|gcode:PORT|udp:ADDR:PORT"
+    )]
     embodiment: String,
-    /// With udp:..., the profile that describes the robot.
+    /// With udp:ADDR:PORT, the profile that describes the robot: a
+    /// built-in name or a description file (FILE.toml).
     #[arg(long, default_value = "panda")]
     profile: String,
     /// With udp:..., the robot's pre-shared key file (`tactile
-    /// bridge-keygen`; mode 0600).
+    /// bridge-keygen`; mode 0600); overrides a description file's key_file.
     #[arg(long, value_name = "FILE")]
     bridge_key: Option<PathBuf>,
     /// The policy: a model file (ONNX; its metadata picks the
@@ -165,10 +175,41 @@ struct Link {
 enum Robot {
     Sim(Profile),
     Gcode(Box<GcodeConfig>, Profile),
-    Udp(std::net::SocketAddr, Psk, Profile),
+    Udp(Box<UdpConfig>, Profile),
+}
+
+/// The bridge key: --bridge-key, else the description file's `key_file`.
+fn bridge_key(args: &Args, from_file: Option<&std::path::Path>) -> Result<Psk> {
+    let Some(key_file) = args.bridge_key.as_deref().or(from_file) else {
+        bail!(
+            "--embodiment {:?}: the bridge is authenticated; give the robot's key with \
+             --bridge-key FILE (`tactile bridge-keygen FILE` makes one)",
+            args.embodiment
+        );
+    };
+    Ok(keyfile::read(key_file)?)
 }
 
 fn robot(args: &Args) -> Result<Robot> {
+    if is_description_file(&args.embodiment) {
+        // The file says how the robot is reached.
+        let path = std::path::Path::new(&args.embodiment);
+        let profile = Profile::from_file(path)?;
+        return Ok(match &profile.interface {
+            Interface::Sim => Robot::Sim(simulated(profile, &args.embodiment)?),
+            Interface::Gcode(g) => {
+                let config = g
+                    .config(&profile.robot)
+                    .with_context(|| format!("{}: [robot.interface]", args.embodiment))?;
+                Robot::Gcode(Box::new(config), profile)
+            }
+            Interface::Udp(u) => {
+                let key = bridge_key(args, Some(&u.key_file))?;
+                let config = u.config(&profile.robot, key);
+                Robot::Udp(Box::new(config), profile)
+            }
+        });
+    }
     if let Some(config) = gcode_config(&args.embodiment)? {
         return Ok(Robot::Gcode(
             Box::new(config),
@@ -179,19 +220,15 @@ fn robot(args: &Args) -> Result<Robot> {
         let peer = addr.parse().with_context(|| {
             format!("--embodiment {:?}: expected udp:ADDR:PORT", args.embodiment)
         })?;
-        let Some(key_file) = &args.bridge_key else {
-            bail!(
-                "--embodiment {:?}: the bridge is authenticated; give the robot's key with \
-                 --bridge-key FILE (`tactile bridge-keygen FILE` makes one)",
-                args.embodiment
-            );
-        };
-        let key = keyfile::read(key_file)?;
-        return Ok(Robot::Udp(peer, key, Profile::by_name(&args.profile)?));
+        let key = bridge_key(args, None)?;
+        let profile = Profile::load(&args.profile)?;
+        let config = UdpConfig::for_robot(peer, key, &profile.robot);
+        return Ok(Robot::Udp(Box::new(config), profile));
     }
     if !args.embodiment.starts_with("sim:") {
         bail!(
-            "--embodiment {:?}: expected sim:PROFILE, gcode:PORT or udp:ADDR:PORT",
+            "--embodiment {:?}: expected sim:PROFILE, sim:FILE.toml, FILE.toml, gcode:PORT or \
+             udp:ADDR:PORT",
             args.embodiment
         );
     }
@@ -208,7 +245,7 @@ pub fn run(args: &Args) -> Result<()> {
         bail!("--record: only runs on a sim: robot can be recorded so far");
     }
     let profile = match &robot {
-        Robot::Sim(p) | Robot::Gcode(_, p) | Robot::Udp(_, _, p) => p.clone(),
+        Robot::Sim(p) | Robot::Gcode(_, p) | Robot::Udp(_, p) => p.clone(),
     };
     if !(args.seconds.is_finite() && args.seconds > 0.0 && args.seconds <= 3600.0) {
         bail!("--seconds {}: must be in (0, 3600]", args.seconds);
@@ -237,6 +274,8 @@ pub fn run(args: &Args) -> Result<()> {
         .collect::<tactile::Result<Vec<_>>>()?;
     let loaded = closed_loop_policy(args.policy.as_deref(), args.mode, &profile.grasp)?;
     let (policy, pipeline, policy_name) = (loaded.policy, loaded.pipeline, loaded.name);
+    check_sensor_sizes(&profile, &pipeline)?;
+    // The profile's shaping (its file's [shaping]) comes with it.
     let mut config = WorldConfig::new(profile, operator, pipeline);
     config.seed = args.seed;
     config.faults = faults;
@@ -246,7 +285,8 @@ pub fn run(args: &Args) -> Result<()> {
         // camera's transport does not cost. Measured with the flight log on
         // a busy two-core machine: answers 40-90 ms after capture, so the
         // camera default (60 ms) stopped the robot on every other tick.
-        config.shaping.stale_after_s = HIL_STALE_AFTER_S;
+        // A file that allows longer keeps its own.
+        config.shaping.stale_after_s = config.shaping.stale_after_s.max(HIL_STALE_AFTER_S);
     }
     // A real robot stops on Ctrl-C, and the run reports what it did.
     let interrupt = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
@@ -279,10 +319,10 @@ pub fn run(args: &Args) -> Result<()> {
                 .map_err(|f| failed_run(f, "gcode", "closed-loop run on the gantry", args))?;
             (report, None)
         }
-        Robot::Udp(peer, key, profile) => {
-            let mut udp =
-                UdpEmbodiment::connect(UdpConfig::for_robot(peer, key, &profile.robot))
-                    .with_context(|| format!("cannot connect to the bridge receiver at {peer}"))?;
+        Robot::Udp(udp_config, _) => {
+            let peer = udp_config.host.peer;
+            let mut udp = UdpEmbodiment::connect(*udp_config)
+                .with_context(|| format!("cannot connect to the bridge receiver at {peer}"))?;
             let report = run_closed_loop_on(config, policy, args.seconds, &mut udp, &interrupt)
                 .map_err(|f| failed_run(f, "udp", "closed-loop run over the bridge", args))?;
             // The run ended with a stop: wait (briefly) for the receiver's

@@ -233,3 +233,34 @@ fn files_load_by_path_and_name_and_the_sensors_are_checked() {
     assert!(Profile::from_toml(&one, "one.toml").is_err());
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn the_guides_gantry_example_reads() {
+    // docs/src/description-files.md's "A real G-code gantry" file, as printed.
+    let guide = include_str!("../../docs/src/description-files.md");
+    let at = guide.find("### A real G-code gantry").unwrap();
+    let start = guide[at..].find("```toml\n").unwrap() + at + "```toml\n".len();
+    let end = guide[start..].find("```").unwrap() + start;
+    let p = Profile::from_toml(&guide[start..end], "description-files.md").unwrap();
+    assert!(!p.has_simulation);
+    assert_eq!(p.shaping.limits.max_speed, 0.1);
+    assert_eq!(p.mounting[0].rotation_rad, std::f64::consts::FRAC_PI_2);
+    let tactile::description::Interface::Gcode(g) = &p.interface else {
+        panic!("{:?}", p.interface)
+    };
+    assert_eq!(
+        (g.port.as_str(), g.baud, g.cadence_s),
+        ("/dev/ttyUSB0", Some(250_000), Some(0.04))
+    );
+    // And its udp variant.
+    let udp = guide[start..end].replace(
+        &guide[guide[start..end].find("[robot.interface]").unwrap() + start
+            ..guide[start..end].find("[[sensor]]").unwrap() + start],
+        "[robot.interface]\nkind = \"udp\"\naddress = \"192.168.1.20:30200\"\nkey_file = \"arm.key\"\n\n",
+    );
+    let p = Profile::from_toml(&udp, "udp.toml").unwrap();
+    let tactile::description::Interface::Udp(u) = &p.interface else {
+        panic!("{:?}", p.interface)
+    };
+    assert_eq!(u.address.to_string(), "192.168.1.20:30200");
+}

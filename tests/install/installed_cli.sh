@@ -27,7 +27,7 @@ MODELS="$PREFIX/share/tactile/models"
 
 # The installed tool, from /tmp, with nothing pointing at the models.
 tactile() {
-    (cd /tmp && env -u TACTILE_MODELS_DIR ORT_DYLIB_PATH="$ORT_DYLIB_PATH" "$PREFIX/bin/tactile" "$@")
+    (cd /tmp && env -u TACTILE_MODELS_DIR -u TACTILE_PROFILES_DIR ORT_DYLIB_PATH="$ORT_DYLIB_PATH" "$PREFIX/bin/tactile" "$@")
 }
 # `expect OUTPUT NEEDLE WHAT`: OUTPUT contains NEEDLE.
 expect() { [[ "$1" == *"$2"* ]] || fail "$3: expected $2 in: $1"; }
@@ -50,6 +50,18 @@ expect "$out" "\"policy\":\"$MODELS/hhd-sfe-pt.onnx\"" "run"
 expect "$out" '"mode":"fast"' "run"
 expect "$out" '"faults":[]' "run"
 
+# The description files are installed beside the models, and a profile
+# dropped there is found by name.
+PROFILES="$PREFIX/share/tactile/profiles"
+for name in panda gantry3d lbr_med duaro1 lbr_med_viscous; do
+    cmp -s "$PROFILES/$name.toml" "$ROOT/profiles/$name.toml" || fail "make install did not ship profiles/$name.toml"
+done
+sed 's/^name = "panda"/name = "mine"/' "$PROFILES/panda.toml" >"$PROFILES/mine.toml"
+out="$(tactile profile check mine)" || fail "tactile profile check mine"
+expect "$out" "robot mine: delta_pose commands at 100 Hz" "profile check of an installed file"
+out="$(tactile profile show mine)" || fail "tactile profile show mine"
+expect "$out" 'name = "mine"' "profile show of an installed file"
+
 # Without the models, the error says every place it looked.
 rm "$MODELS"/*.onnx
 if err="$(tactile policy check 2>&1)"; then fail "policy check without models succeeded: $err"; fi
@@ -57,4 +69,4 @@ expect "$err" "TACTILE_MODELS_DIR (not set)" "missing model"
 expect "$err" "install prefix $MODELS" "missing model"
 expect "$err" "source tree (no workspace" "missing model"
 
-echo "installed_cli: ok (tactile in $PREFIX/bin finds $MODELS)"
+echo "installed_cli: ok (tactile in $PREFIX/bin finds $MODELS and $PROFILES)"

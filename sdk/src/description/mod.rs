@@ -676,6 +676,13 @@ impl<S: DeserializeOwned> Description<S> {
             tool_to_base: r.tool_to_base.0,
         };
         let interface = interface(r.interface.get_ref()).map_err(|m| at(r.interface.span(), &m))?;
+        // The adapter's own checks (window, cadence, the start-up lines'
+        // allow-list, ...), placed at the interface table.
+        #[cfg(feature = "gcode")]
+        if let Interface::Gcode(g) = &interface {
+            g.config(&robot)
+                .map_err(|e| at(r.interface.span(), &e.to_string()))?;
+        }
 
         let sensors = raw.sensor.get_ref();
         if sensors.len() != 2 {
