@@ -604,6 +604,40 @@ fn key_at(text: &str, at: usize) -> String {
     }
 }
 
+/// The dotted path of the table whose span is `span` (`""` for the
+/// document itself): serde reports a missing key at its table.
+fn table_with_span(text: &str, span: &std::ops::Range<usize>) -> Option<String> {
+    use toml::de::{DeTable, DeValue};
+    fn walk(value: &DeValue, path: &str, span: &std::ops::Range<usize>) -> Option<String> {
+        match value {
+            DeValue::Table(t) => t.iter().find_map(|(k, v)| {
+                let p = if path.is_empty() {
+                    k.get_ref().to_string()
+                } else {
+                    format!("{path}.{}", k.get_ref())
+                };
+                if v.span() == *span && matches!(v.get_ref(), DeValue::Table(_)) {
+                    return Some(p);
+                }
+                walk(v.get_ref(), &p, span)
+            }),
+            DeValue::Array(a) => a.iter().enumerate().find_map(|(i, v)| {
+                let p = format!("{path}[{i}]");
+                if v.span() == *span && matches!(v.get_ref(), DeValue::Table(_)) {
+                    return Some(p);
+                }
+                walk(v.get_ref(), &p, span)
+            }),
+            _ => None,
+        }
+    }
+    let root = DeTable::parse(text).ok()?;
+    if root.span() == *span {
+        return Some(String::new());
+    }
+    walk(&DeValue::Table(root.into_inner()), "", span)
+}
+
 /// toml's error, as `origin:line:col: key: message`.
 fn toml_error(origin: &str, text: &str, e: &toml::de::Error) -> Error {
     let message = e.message().trim().replace('\n', "; ");
@@ -615,10 +649,7 @@ fn toml_error(origin: &str, text: &str, e: &toml::de::Error) -> Error {
         .strip_prefix("missing field `")
         .and_then(|m| m.strip_suffix('`'))
     {
-        let mut table = key_at(text, span.start);
-        if table.is_empty() || text.get(span.clone()).is_none() {
-            table.clear();
-        }
+        let table = table_with_span(text, &span).unwrap_or_else(|| key_at(text, span.start));
         let key = if table.is_empty() {
             field.to_string()
         } else {

@@ -168,3 +168,16 @@ fn errors_name_the_file_line_and_key() {
         );
     }
 }
+
+#[test]
+fn a_missing_top_level_table_is_named_without_a_prefix() {
+    // The file starts with its first table header at byte 0.
+    let text = GANTRY.trim_start();
+    let i = text.find("[[sensor]]").unwrap();
+    let j = text.find("[shaping]").unwrap();
+    let without = format!("{}{}", &text[..i], &text[j..]);
+    let err = Description::<IgnoredAny>::from_toml(&without, "x.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("x.toml:1:1: sensor: missing"), "{err}");
+}
