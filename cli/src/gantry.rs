@@ -4,6 +4,7 @@ use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use serde::Serialize;
+use tactile::description::Interface;
 use tactile::embodiment::Embodiment;
 use tactile::embodiment::gcode::{GcodeConfig, GcodeGantry};
 use tactile_sim::Profile;
@@ -11,8 +12,8 @@ use tactile_sim::Profile;
 use crate::output::{print_json, print_text};
 use crate::parse::vector;
 
-/// Jog a G-code gantry (Marlin) once: the move is clamped to the gantry3d
-/// workspace box (from outside it, it may only approach the box), the
+/// Jog a G-code gantry (Marlin) once: the move is clamped to the
+/// profile's workspace box (gantry3d unless --profile) (from outside it, it may only approach the box), the
 /// command waits until the printer has finished it (M400) and prints the
 /// position M114 then reports.
 #[derive(clap::Args)]
@@ -25,9 +26,14 @@ pub struct Args {
     /// Feed rate, mm/min (capped at the gantry's top speed).
     #[arg(long, value_name = "MM_PER_MIN")]
     feed: f64,
-    /// Baud rate.
-    #[arg(long, default_value_t = 115_200)]
-    baud: u32,
+    /// Baud rate (default: the profile's, else 115200).
+    #[arg(long)]
+    baud: Option<u32>,
+    /// The robot: a built-in profile or a description file (FILE.toml);
+    /// its box, limits and tool frame, and, when its [robot.interface] is
+    /// gcode, its adapter settings (PORT and --baud override them).
+    #[arg(long, default_value = "gantry3d", value_name = "NAME|FILE.toml")]
+    profile: String,
     /// Longest wait for the move to finish, s.
     #[arg(long, default_value_t = 60.0)]
     timeout: f64,
@@ -56,10 +62,17 @@ pub fn run(args: &Args) -> Result<()> {
     if !(args.timeout.is_finite() && args.timeout > 0.0) {
         bail!("--timeout {}: must be positive", args.timeout);
     }
-    // Until robots are described in files: the gantry3d profile's robot.
-    let gantry3d = Profile::by_name("gantry3d")?.robot;
-    let mut config = GcodeConfig::marlin(&args.port, &gantry3d);
-    config.baud = args.baud;
+    let profile = Profile::load(&args.profile)?;
+    let mut config = match &profile.interface {
+        Interface::Gcode(g) => g
+            .config(&profile.robot)
+            .with_context(|| format!("--profile {}", args.profile))?,
+        _ => GcodeConfig::marlin(&args.port, &profile.robot),
+    };
+    config.port = args.port.clone();
+    if let Some(baud) = args.baud {
+        config.baud = baud;
+    }
     // Bring-up: the jog may start outside the box, to bring it in (moves
     // from outside may only approach the box); `run` refuses such a start.
     config.allow_start_outside = true;

@@ -77,7 +77,8 @@ pub fn gcode_config(spec: &str) -> Result<Option<GcodeConfig>> {
     let port = parts.next().filter(|p| !p.is_empty()).with_context(|| {
         format!("--embodiment {spec:?}: expected gcode:PORT[,baud=B][,window=W][,cadence_ms=C]")
     })?;
-    // Until robots are described in files: the gantry3d profile's robot.
+    // The gantry3d profile's robot (a description file, `--embodiment
+    // FILE.toml` with kind = "gcode", says another's).
     let mut config = GcodeConfig::marlin(port, &Profile::by_name("gantry3d")?.robot);
     for opt in parts {
         let (key, value) = opt

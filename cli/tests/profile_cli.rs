@@ -1,5 +1,8 @@
 //! `tactile profile` and description files in runs, as users call them.
 
+#[path = "../../sdk/tests/gcode_common/mod.rs"]
+mod gcode_common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -240,5 +243,62 @@ fn a_profile_in_the_profiles_dir_is_found_by_name() {
     let report: Value = serde_json::from_str(&out).unwrap();
     assert_eq!(report["embodiment"], "mine");
     assert_eq!(report["ticks"], 10, "50 Hz for 0.2 s");
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn a_gcode_gantry_runs_from_its_description_file() {
+    let vp = gcode_common::VirtualPrinter::start(&[]);
+    let dir = scratch("gcode");
+    // gantry3d's file, reached over the pty as its [robot.interface] says.
+    let text = shipped("gantry3d").replacen(
+        "kind = \"sim\"",
+        &format!(
+            "kind = \"gcode\"\nport = \"{}\"\ncadence = \"50 ms\"\nwindow = 3",
+            vp.path
+        ),
+        1,
+    );
+    let file = dir.join("printer.toml");
+    std::fs::write(&file, text).unwrap();
+    let file = file.to_str().unwrap();
+    // The virtual printer starts at its origin, outside the box: jog to
+    // the box's centre with the file's robot (PORT as given).
+    ok(&tactile(&[
+        "gantry",
+        &vp.path,
+        "--profile",
+        file,
+        "--jog",
+        "110,110,100",
+        "--feed",
+        "6000",
+    ]));
+    let log = dir.join("flight.json");
+    let out = ok(&tactile(&[
+        "run",
+        "--flight-log",
+        log.to_str().unwrap(),
+        "--embodiment",
+        file,
+        "--push",
+        "1,0,0",
+        "--seconds",
+        "1",
+        "--policy",
+        "reference",
+        "--mode",
+        "fast",
+        "--json",
+    ]));
+    let run: Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(run["embodiment"], format!("gcode:{}", vp.path));
+    // 20 Hz for 1 s is 20 ticks; a busy host may miss a few.
+    assert!(run["ticks"].as_u64().unwrap() >= 15, "{run}");
+    // A 1 N push along tool x, base y on the gantry3d (the file's tool frame).
+    let at = |k: &str| -> Vec<f64> { serde_json::from_value(run[k].clone()).unwrap() };
+    let (start, end) = (at("start_position"), at("final_position"));
+    assert!(end[1] - start[1] > 0.002, "{run}");
+    assert!((end[0] - start[0]).abs() < 0.005, "{run}");
     std::fs::remove_dir_all(dir).ok();
 }
