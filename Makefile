@@ -166,7 +166,7 @@ test-wheel: wheel
 	bindings/python/wheel/test.sh dist
 
 # Install the library, headers, CMake package, tactile.pc, the `tactile`
-# tool and the shipped models under PREFIX.
+# tool, the shipped models and the robot description files under PREFIX.
 install:
 	$(CARGO) build --quiet $(if $(filter release,$(PROFILE)),--release) -p tactile-capi -p tactile-cli
 	scripts/install.sh $(PREFIX) $(PROFILE)
