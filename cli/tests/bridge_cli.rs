@@ -121,10 +121,14 @@ fn a_udp_run_moves_the_receivers_axes_and_leaves_them_stopped() {
     // Panda: tool x is base x; the push moves the tool along +x.
     let start: Vec<f64> = serde_json::from_value(report["start_position"].clone()).unwrap();
     let end: Vec<f64> = serde_json::from_value(report["final_position"].clone()).unwrap();
-    assert_eq!(
-        start,
-        [0.45, 0.0, 0.35],
-        "the receiver starts at the box centre"
+    // The centre of profiles/panda.toml's box, (min + max) / 2 of 150 and
+    // 550 mm: 0.35 to the last bit or two of the doubles.
+    assert!(
+        start
+            .iter()
+            .zip([0.45, 0.0, 0.35])
+            .all(|(got, want)| (got - want).abs() < 1e-12),
+        "the receiver starts at the box centre: {start:?}"
     );
     // How far depends on how many fresh answers perception delivered (the
     // rig renders both sensors and the world on this host): 110 mm idle
