@@ -5,6 +5,7 @@
 // below it, never another subcommand.
 mod bench;
 mod bridge;
+mod calibrate;
 mod demo;
 mod eval;
 mod fields;
@@ -43,6 +44,7 @@ enum Command {
     Hhd(hhd::Args),
     Shear(shear::Args),
     Bench(bench::Args),
+    Calibrate(calibrate::Args),
     Demo(demo::Args),
     Fields(fields::Args),
     Policy(policy::Args),
@@ -76,6 +78,7 @@ fn main() -> ExitCode {
         Command::Hhd(args) => hhd::run(&args),
         Command::Shear(args) => shear::run(&args),
         Command::Bench(args) => bench::run(&args),
+        Command::Calibrate(args) => calibrate::run(&args),
         Command::Demo(args) => demo::run(&args),
         Command::Fields(args) => fields::run(&args),
         Command::Policy(args) => policy::run(&args),
@@ -102,9 +105,10 @@ fn main() -> ExitCode {
 #[cfg(test)]
 mod tests {
     /// Every subcommand module, with its source.
-    const SUBCOMMANDS: [(&str, &str); 13] = [
+    const SUBCOMMANDS: [(&str, &str); 14] = [
         ("bench", include_str!("bench.rs")),
         ("bridge", include_str!("bridge.rs")),
+        ("calibrate", include_str!("calibrate.rs")),
         ("demo", include_str!("demo.rs")),
         ("eval", include_str!("eval.rs")),
         ("fields", include_str!("fields.rs")),

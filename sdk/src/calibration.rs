@@ -464,7 +464,10 @@ impl Calibrator {
     pub fn progress(&self) -> Progress {
         let step = self.step.min(self.plan.steps.len() - 1);
         let instruction = match self.phase {
-            Phase::Release => "Good. Let go of the object (take the weight off)".to_string(),
+            Phase::Release => match self.plan.steps[step].kind {
+                StepKind::Weight => "Good. Take the weight off".to_string(),
+                StepKind::Push => "Good. Let go of the object".to_string(),
+            },
             Phase::Finished => "Done".to_string(),
             _ => self.plan.steps[step].instruction.clone(),
         };
