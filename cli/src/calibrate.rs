@@ -233,7 +233,7 @@ impl Display {
                 Phase::Waiting | Phase::Release => {
                     self.line(&format!("step {}/{}: {what}", p.step + 1, p.steps));
                 }
-                Phase::Finished => {}
+                Phase::Finished => self.line(&format!("step {}/{}: done", p.step + 1, p.steps)),
                 Phase::Collecting | Phase::Settling => {
                     if self.bar.is_none() && p.phase == Phase::Collecting {
                         self.line("  measuring");
@@ -241,7 +241,7 @@ impl Display {
                 }
             }
         }
-        if changed && p.phase == Phase::Release {
+        if changed && matches!(p.phase, Phase::Release | Phase::Finished) {
             if let Some(est) = p.estimate {
                 let part = |(turn, gain): (f64, Option<f64>)| {
                     let mut s = format!("turn {:.1} deg", turn.to_degrees());

@@ -468,7 +468,7 @@ impl Calibrator {
                 StepKind::Weight => "Good. Take the weight off".to_string(),
                 StepKind::Push => "Good. Let go of the object".to_string(),
             },
-            Phase::Finished => "Done".to_string(),
+            Phase::Finished => "Done: let go of the object".to_string(),
             _ => self.plan.steps[step].instruction.clone(),
         };
         let sums = &self.sums[step];
@@ -615,6 +615,8 @@ impl Calibrator {
                     self.phase = Phase::Waiting;
                     self.notice = Some(why);
                 }
+                // The last step needs no let-go before the result.
+                None if self.step + 1 == self.plan.steps.len() => self.phase = Phase::Finished,
                 None => self.phase = Phase::Release,
             }
         }
