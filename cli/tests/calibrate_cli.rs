@@ -5,7 +5,13 @@
 use std::path::PathBuf;
 use std::process::{Command, Output};
 
+use opencv::core::{CV_8UC3, Mat, Scalar, Size};
+use opencv::prelude::*;
+use opencv::{imgproc, videoio};
 use serde_json::Value;
+use tactile::frame::RgbImage;
+use tactile_sim::Profile;
+use tactile_sim::calibration::{SimCalibrationOptions, calibrate_in_sim_with_frames};
 
 fn tactile(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_tactile"))
@@ -100,8 +106,11 @@ fn calibrate_refuses_what_it_cannot_do() {
     let out_s = out.to_str().unwrap();
     for (args, says) in [
         (
-            vec!["--embodiment", "gcode:/dev/null"],
-            "calibration runs on simulated robots",
+            vec![
+                "--embodiment",
+                concat!(env!("CARGO_MANIFEST_DIR"), "/../profiles/panda.toml"),
+            ],
+            "has no camera",
         ),
         (
             vec!["--embodiment", "sim:panda", "--weight-kg=-1"],
@@ -120,5 +129,127 @@ fn calibrate_refuses_what_it_cannot_do() {
         assert!(err.contains(says), "{says:?} not in {err}");
     }
     assert!(!out.exists(), "nothing is written when calibration fails");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Writes `frames` as an MJPG AVI (OpenCV's built-in codec, quality 100).
+fn write_video(path: &std::path::Path, frames: &[RgbImage]) {
+    let (rows, cols) = frames[0].size();
+    let fourcc = videoio::VideoWriter::fourcc('M', 'J', 'P', 'G').unwrap();
+    let mut writer = videoio::VideoWriter::new_with_backend(
+        path,
+        videoio::CAP_OPENCV_MJPEG,
+        fourcc,
+        30.0,
+        Size::new(cols as i32, rows as i32),
+        true,
+    )
+    .unwrap();
+    assert!(
+        writer.is_opened().unwrap(),
+        "cannot write {}",
+        path.display()
+    );
+    writer
+        .set(videoio::VIDEOWRITER_PROP_QUALITY, 100.0)
+        .unwrap();
+    for image in frames {
+        let mut rgb =
+            Mat::new_rows_cols_with_default(rows as i32, cols as i32, CV_8UC3, Scalar::all(0.0))
+                .unwrap();
+        rgb.data_bytes_mut()
+            .unwrap()
+            .copy_from_slice(image.as_bytes());
+        let mut bgr = Mat::default();
+        imgproc::cvt_color_def(&rgb, &mut bgr, imgproc::COLOR_RGB2BGR).unwrap();
+        writer.write(&bgr).unwrap();
+    }
+    writer.release().unwrap();
+}
+
+/// The camera path, as on a real robot: the two sensors' videos of a
+/// session (made in the simulated world, sensors turned 120° and -30°,
+/// gels 0.7 as soft; MJPEG-compressed as a USB camera sends them) read
+/// through OpenCV's VideoCapture, and the description file the robot's
+/// own (no [simulation] needed).
+#[test]
+fn calibrate_from_the_sensors_cameras() {
+    let dir = scratch("cameras");
+    let mut profile = Profile::by_name("lbr_med").unwrap();
+    profile.sensor_turn_rad = [120f64.to_radians(), (-30f64).to_radians()];
+    profile.sensor_gain = 0.7;
+    let (mut left, mut right) = (Vec::new(), Vec::new());
+    let truth = calibrate_in_sim_with_frames(
+        &profile,
+        &SimCalibrationOptions::default(),
+        |_| {},
+        |pair| {
+            left.push(pair.left.image.clone());
+            right.push(pair.right.image.clone());
+        },
+    )
+    .unwrap();
+    // A few more frames of the object let go, as a camera goes on sending.
+    for _ in 0..10 {
+        left.push(left[0].clone());
+        right.push(right[0].clone());
+    }
+    let (lv, rv) = (dir.join("left.avi"), dir.join("right.avi"));
+    write_video(&lv, &left);
+    write_video(&rv, &right);
+    // The robot's file: the shipped lbr_med, whose [[sensor]] states no camera.
+    let robot = dir.join("lbr_med.toml");
+    std::fs::write(&robot, ok(&tactile(&["profile", "show", "lbr_med"]))).unwrap();
+    let out = dir.join("lbr_med-calibrated.toml");
+    let run = tactile(&[
+        "calibrate",
+        "--embodiment",
+        robot.to_str().unwrap(),
+        "--left",
+        lv.to_str().unwrap(),
+        "--right",
+        rv.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    let report: Value = serde_json::from_str(&ok(&run)).unwrap();
+    for (s, sensor) in report["sensors"].as_array().unwrap().iter().enumerate() {
+        let turn = sensor["rotation_deg"].as_f64().unwrap();
+        let gain = sensor["gain"].as_f64().unwrap();
+        let want = truth.truth[s];
+        assert!(
+            (turn - want.rotation_rad.to_degrees()).abs() < 3.0,
+            "{sensor} vs {want:?}"
+        );
+        assert!(
+            (gain - want.gain).abs() < 0.05 * want.gain,
+            "{sensor} vs {want:?}"
+        );
+        assert_eq!(sensor["true_gain"], Value::Null);
+    }
+    // Frames: the tare and every frame up to the last step's end.
+    assert_eq!(report["frames"].as_u64().unwrap(), truth.frames + 1);
+    // Videos that end before the procedure does are an error naming the step.
+    let short = dir.join("short.avi");
+    write_video(&short, &left[..40]);
+    let run = tactile(&[
+        "calibrate",
+        "--embodiment",
+        robot.to_str().unwrap(),
+        "--left",
+        short.to_str().unwrap(),
+        "--right",
+        rv.to_str().unwrap(),
+        "--out",
+        dir.join("never.toml").to_str().unwrap(),
+    ]);
+    assert!(!run.status.success());
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        err.contains("the cameras stopped before the procedure finished (step 1 of 3"),
+        "{err}"
+    );
+    assert!(!dir.join("never.toml").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -142,7 +142,18 @@ impl Action {
 pub fn calibrate_in_sim(
     profile: &Profile,
     options: &SimCalibrationOptions,
+    observe: impl FnMut(&Progress),
+) -> Result<SimCalibration> {
+    calibrate_in_sim_with_frames(profile, options, observe, |_| {})
+}
+
+/// As [`calibrate_in_sim`], handing every frame pair to `frames` too (the
+/// tare first): to record the session, or to replay it through cameras.
+pub fn calibrate_in_sim_with_frames(
+    profile: &Profile,
+    options: &SimCalibrationOptions,
     mut observe: impl FnMut(&Progress),
+    mut frames: impl FnMut(&FramePair),
 ) -> Result<SimCalibration> {
     let plan = CalibrationPlan::for_robot(&profile.robot, options.weight_kg)?;
     let pipeline = PipelineConfig::default();
@@ -164,6 +175,7 @@ pub fn calibrate_in_sim(
         right: Frame::blank(SensorId::Right, rows, cols),
     };
     world.read_frames(&mut pair)?;
+    frames(&pair);
     calibrator.tare(&pair.left.image, &pair.right.image)?;
     let person = options.person;
     let mut rng = ChaCha8Rng::seed_from_u64(options.seed ^ 0xca11_b8a7);
@@ -171,7 +183,7 @@ pub fn calibrate_in_sim(
     let mut attempt = 0u32;
     let mut last_notice: Option<String> = None;
     let mut progress = calibrator.progress();
-    let mut frames = 0u64;
+    let mut taken = 0u64;
     let mut t = 0.0;
     while !calibrator.finished() {
         if t > options.max_seconds {
@@ -225,9 +237,10 @@ pub fn calibrate_in_sim(
         let force = action.map_or(Vector3::zeros(), |a| a.force(&person, t));
         world.set_external_force(force);
         world.read_frames(&mut pair)?;
+        frames(&pair);
         progress = calibrator.feed(&pair.left.image, &pair.right.image)?;
         observe(&progress);
-        frames += 1;
+        taken += 1;
         t += 1.0 / camera_hz;
     }
     let truth = [0, 1].map(|s| SensorMounting {
@@ -237,7 +250,7 @@ pub fn calibrate_in_sim(
     Ok(SimCalibration {
         estimates: calibrator.result()?,
         truth,
-        frames,
+        frames: taken,
         seconds: t,
     })
 }
