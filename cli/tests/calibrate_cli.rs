@@ -2,32 +2,18 @@
 //! are turned and softer than the reference, the guided procedure's lines,
 //! the file it writes, and a closed-loop trial from that file.
 
-use std::path::PathBuf;
-use std::process::{Command, Output};
+mod common;
 
-use opencv::core::{CV_8UC3, Mat, Scalar, Size};
-use opencv::prelude::*;
-use opencv::{imgproc, videoio};
+#[path = "../../sim/tests/video_common/mod.rs"]
+mod video_common;
+
+use std::path::PathBuf;
+
+use common::{ok, tactile};
 use serde_json::Value;
-use tactile::frame::RgbImage;
 use tactile_sim::Profile;
 use tactile_sim::calibration::{SimCalibrationOptions, calibrate_in_sim_with_frames};
-
-fn tactile(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_tactile"))
-        .args(args)
-        .output()
-        .expect("run tactile")
-}
-
-fn ok(out: &Output) -> String {
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout.clone()).unwrap()
-}
+use video_common::write_video;
 
 fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!(
@@ -132,41 +118,6 @@ fn calibrate_refuses_what_it_cannot_do() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// Writes `frames` as an MJPG AVI (OpenCV's built-in codec, quality 100).
-fn write_video(path: &std::path::Path, frames: &[RgbImage]) {
-    let (rows, cols) = frames[0].size();
-    let fourcc = videoio::VideoWriter::fourcc('M', 'J', 'P', 'G').unwrap();
-    let mut writer = videoio::VideoWriter::new_with_backend(
-        path,
-        videoio::CAP_OPENCV_MJPEG,
-        fourcc,
-        30.0,
-        Size::new(cols as i32, rows as i32),
-        true,
-    )
-    .unwrap();
-    assert!(
-        writer.is_opened().unwrap(),
-        "cannot write {}",
-        path.display()
-    );
-    writer
-        .set(videoio::VIDEOWRITER_PROP_QUALITY, 100.0)
-        .unwrap();
-    for image in frames {
-        let mut rgb =
-            Mat::new_rows_cols_with_default(rows as i32, cols as i32, CV_8UC3, Scalar::all(0.0))
-                .unwrap();
-        rgb.data_bytes_mut()
-            .unwrap()
-            .copy_from_slice(image.as_bytes());
-        let mut bgr = Mat::default();
-        imgproc::cvt_color_def(&rgb, &mut bgr, imgproc::COLOR_RGB2BGR).unwrap();
-        writer.write(&bgr).unwrap();
-    }
-    writer.release().unwrap();
-}
-
 /// The camera path, as on a real robot: the two sensors' videos of a
 /// session (made in the simulated world, sensors turned 120° and -30°,
 /// gels 0.7 as soft; MJPEG-compressed as a USB camera sends them) read
@@ -195,8 +146,8 @@ fn calibrate_from_the_sensors_cameras() {
         right.push(right[0].clone());
     }
     let (lv, rv) = (dir.join("left.avi"), dir.join("right.avi"));
-    write_video(&lv, &left);
-    write_video(&rv, &right);
+    write_video(&lv, &left, 30.0);
+    write_video(&rv, &right, 30.0);
     // The robot's file: the shipped lbr_med, whose [[sensor]] states no camera.
     let robot = dir.join("lbr_med.toml");
     std::fs::write(&robot, ok(&tactile(&["profile", "show", "lbr_med"]))).unwrap();
@@ -232,7 +183,7 @@ fn calibrate_from_the_sensors_cameras() {
     assert_eq!(report["frames"].as_u64().unwrap(), truth.frames + 1);
     // Videos that end before the procedure does are an error naming the step.
     let short = dir.join("short.avi");
-    write_video(&short, &left[..40]);
+    write_video(&short, &left[..40], 30.0);
     let run = tactile(&[
         "calibrate",
         "--embodiment",

@@ -1,28 +1,21 @@
 //! `tactile profile` and description files in runs, as users call them.
 
+mod common;
+
 #[path = "../../sdk/tests/gcode_common/mod.rs"]
 mod gcode_common;
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+
+use common::{ok, tactile};
 
 use serde_json::Value;
 
-fn tactile(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_tactile"))
-        .args(args)
-        .output()
-        .expect("run tactile")
-}
-
-fn ok(out: &Output) -> String {
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout.clone()).unwrap()
-}
+/// Held by the demo (which keeps both cores busy) and the gantry run
+/// (which runs in real time and needs its frames on time), so the one does
+/// not starve the other: under the demo, the gantry's perception fell to 7
+/// of 30 frames, every answer stale, and the robot never moved.
+static CPU_HEAVY_OR_REAL_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn shipped(name: &str) -> String {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../profiles/{name}.toml"));
@@ -167,6 +160,9 @@ fn a_run_on_a_description_file_completes_with_its_shaping() {
 
 #[test]
 fn demo_takes_its_robots_from_files() {
+    let _cpu = CPU_HEAVY_OR_REAL_TIME
+        .lock()
+        .unwrap_or_else(|e| e.into_inner());
     let dir = scratch("demo");
     let mine = dir.join("printer.toml");
     std::fs::write(
@@ -215,7 +211,7 @@ fn a_profile_in_the_profiles_dir_is_found_by_name() {
     )
     .unwrap();
     let run = |args: &[&str]| {
-        Command::new(env!("CARGO_BIN_EXE_tactile"))
+        std::process::Command::new(env!("CARGO_BIN_EXE_tactile"))
             .args(args)
             .env("TACTILE_PROFILES_DIR", &dir)
             .output()
@@ -248,6 +244,9 @@ fn a_profile_in_the_profiles_dir_is_found_by_name() {
 
 #[test]
 fn a_gcode_gantry_runs_from_its_description_file() {
+    let _cpu = CPU_HEAVY_OR_REAL_TIME
+        .lock()
+        .unwrap_or_else(|e| e.into_inner());
     let vp = gcode_common::VirtualPrinter::start(&[]);
     let dir = scratch("gcode");
     // gantry3d's file, reached over the pty as its [robot.interface] says.
@@ -298,7 +297,11 @@ fn a_gcode_gantry_runs_from_its_description_file() {
     // A 1 N push along tool x, base y on the gantry3d (the file's tool frame).
     let at = |k: &str| -> Vec<f64> { serde_json::from_value(run[k].clone()).unwrap() };
     let (start, end) = (at("start_position"), at("final_position"));
-    assert!(end[1] - start[1] > 0.002, "{run}");
-    assert!((end[0] - start[0]).abs() < 0.005, "{run}");
+    // Along base y, not x. How far depends on how many frames a loaded
+    // host perceives in the second (6 of 30 under two parallel builds gave
+    // 1.3 mm; an idle one, 30 and over 10 mm), so the bound is 1 mm.
+    let (dx, dy) = (end[0] - start[0], end[1] - start[1]);
+    assert!(dy > 0.001, "{run}");
+    assert!(dx.abs() < dy / 3.0, "{run}");
     std::fs::remove_dir_all(dir).ok();
 }

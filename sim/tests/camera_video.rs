@@ -2,18 +2,18 @@
 //! test writes with OpenCV's `VideoWriter` from synthetic GelSlim frames.
 #![cfg(feature = "opencv")]
 
+mod video_common;
+
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use opencv::core::{CV_8UC3, Mat, Scalar, Size};
-use opencv::prelude::*;
-use opencv::{imgproc, videoio};
 use tactile::ErrorKind;
 use tactile::frame::{Frame, RgbImage, SensorId};
 use tactile::perception::gray::rgb_to_gray;
 use tactile::sensor::TactileSensor;
 use tactile::sensor::camera::{CameraConfig, CameraSensor, CameraSource};
 use tactile_sim::synthetic::{ContactLoad, SyntheticConfig, SyntheticGelSlim};
+use video_common::write_video;
 
 const FRAMES: usize = 6;
 
@@ -21,42 +21,6 @@ fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("tactile-camera-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     dir.join(name)
-}
-
-/// Writes `frames` as an MJPG AVI (OpenCV's built-in codec, no FFmpeg needed).
-fn write_video(path: &Path, frames: &[RgbImage], fps: f64) {
-    let (rows, cols) = frames[0].size();
-    let fourcc = videoio::VideoWriter::fourcc('M', 'J', 'P', 'G').unwrap();
-    // OpenCV's own MJPEG writer honours the quality setting.
-    let mut writer = videoio::VideoWriter::new_with_backend(
-        path,
-        videoio::CAP_OPENCV_MJPEG,
-        fourcc,
-        fps,
-        Size::new(cols as i32, rows as i32),
-        true,
-    )
-    .unwrap();
-    assert!(
-        writer.is_opened().unwrap(),
-        "VideoWriter could not open {}",
-        path.display()
-    );
-    writer
-        .set(videoio::VIDEOWRITER_PROP_QUALITY, 100.0)
-        .unwrap();
-    for image in frames {
-        let mut rgb =
-            Mat::new_rows_cols_with_default(rows as i32, cols as i32, CV_8UC3, Scalar::all(0.0))
-                .unwrap();
-        rgb.data_bytes_mut()
-            .unwrap()
-            .copy_from_slice(image.as_bytes());
-        let mut bgr = Mat::default();
-        imgproc::cvt_color_def(&rgb, &mut bgr, imgproc::COLOR_RGB2BGR).unwrap();
-        writer.write(&bgr).unwrap();
-    }
-    writer.release().unwrap();
 }
 
 /// Synthetic frames with a growing shear, so consecutive frames differ.

@@ -30,13 +30,12 @@ static const char *models = NULL;
 
 enum { ROWS = 320, COLS = 427, IMAGE = ROWS * COLS * 3, GRID = 13 * 18 };
 
-static void *read_file(const char *name, size_t *len) {
-    char path[1024];
-    FILE *f;
+/* A whole file, with a NUL after its bytes (so text can be used as a
+ * string); exits on failure. */
+static char *read_path(const char *path, size_t *len) {
+    FILE *f = fopen(path, "rb");
     long size;
-    void *data;
-    snprintf(path, sizeof path, "%s/%s", fixtures, name);
-    f = fopen(path, "rb");
+    char *data;
     if (!f) {
         fprintf(stderr, "cannot open %s\n", path);
         exit(2);
@@ -44,14 +43,24 @@ static void *read_file(const char *name, size_t *len) {
     fseek(f, 0, SEEK_END);
     size = ftell(f);
     fseek(f, 0, SEEK_SET);
-    data = malloc((size_t)size);
+    data = malloc((size_t)size + 1);
     if (!data || fread(data, 1, (size_t)size, f) != (size_t)size) {
         fprintf(stderr, "cannot read %s\n", path);
         exit(2);
     }
+    data[size] = '\0';
     fclose(f);
-    *len = (size_t)size;
+    if (len) {
+        *len = (size_t)size;
+    }
     return data;
+}
+
+/* A fixture file. */
+static void *read_file(const char *name, size_t *len) {
+    char path[1024];
+    snprintf(path, sizeof path, "%s/%s", fixtures, name);
+    return read_path(path, len);
 }
 
 static unsigned char *image(const char *pair, const char *side, const char *which) {
@@ -724,28 +733,6 @@ static void test_mounting_options(void) {
     tactile_controller_free(c);
 }
 
-/* A whole text file, NUL-terminated. */
-static char *slurp(const char *path) {
-    FILE *f = fopen(path, "rb");
-    long size;
-    char *text;
-    if (!f) {
-        fprintf(stderr, "cannot open %s\n", path);
-        exit(2);
-    }
-    fseek(f, 0, SEEK_END);
-    size = ftell(f);
-    fseek(f, 0, SEEK_SET);
-    text = malloc((size_t)size + 1);
-    if (!text || fread(text, 1, (size_t)size, f) != (size_t)size) {
-        fprintf(stderr, "cannot read %s\n", path);
-        exit(2);
-    }
-    text[size] = '\0';
-    fclose(f);
-    return text;
-}
-
 /* Writes `text` to `path` with its first `find` replaced by `replace` and
  * `append` added at the end; returns the 1-based line of the replacement. */
 static int write_edited(const char *path, const char *text, const char *find, const char *replace,
@@ -785,7 +772,7 @@ static void test_robot_from_file(void) {
     char *panda;
     int line;
     snprintf(panda_path, sizeof panda_path, "%s/../profiles/panda.toml", models);
-    panda = slurp(panda_path);
+    panda = read_path(panda_path, NULL);
     CHECK_OK(tactile_robot_from_profile("panda", &from_profile));
     memset(&from_file, 0xff, sizeof from_file);
     memset(&shaping, 0xff, sizeof shaping);
