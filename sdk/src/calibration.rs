@@ -222,6 +222,11 @@ pub struct CalibratorConfig {
     pub agreement_rad: f64,
     /// A step not done after this many frames is a failure.
     pub max_step_frames: usize,
+    /// The method's own systematic error, added in quadrature to each
+    /// estimate's statistical uncertainty: turn, rad.
+    pub systematic_rotation_rad: f64,
+    /// ... and gain, relative.
+    pub systematic_gain: f64,
 }
 
 impl Default for CalibratorConfig {
@@ -243,6 +248,12 @@ impl Default for CalibratorConfig {
             agreement_rad: 15f64.to_radians(),
             // 30 s at 30 Hz.
             max_step_frames: 900,
+            // The RMS errors of the 40 sensors of the 20 acceptance draws
+            // (sim/tests/calibration.rs): 0.43° and 0.85 %, while each
+            // estimate's own scatter said 0.01–0.04°: the fast pipeline's
+            // flow is slightly biased by direction and size.
+            systematic_rotation_rad: 0.45f64.to_radians(),
+            systematic_gain: 0.009,
         }
     }
 }
@@ -710,7 +721,7 @@ impl Calibrator {
                     let sums = &self.sums[w][s];
                     let (theta, se) = sums.rotation();
                     est.rotation_rad = theta;
-                    est.rotation_uncertainty_rad = se;
+                    est.rotation_uncertainty_rad = se.hypot(self.config.systematic_rotation_rad);
                     if let Some((g, gse)) = sums.gain() {
                         let (lo, hi) = GAIN_RANGE;
                         if !(lo..=hi).contains(&g) {
@@ -724,7 +735,7 @@ impl Calibrator {
                             ));
                         }
                         est.gain = Some(g);
-                        est.gain_uncertainty = Some(gse);
+                        est.gain_uncertainty = Some(gse.hypot(self.config.systematic_gain * g));
                     }
                 }
                 None => {
@@ -747,7 +758,9 @@ impl Calibrator {
                         / n.sqrt();
                     let scatter = (turns.iter().map(|(_, se)| se * se).sum::<f64>()).sqrt() / n;
                     est.rotation_rad = mean;
-                    est.rotation_uncertainty_rad = spread.max(scatter);
+                    est.rotation_uncertainty_rad = spread
+                        .max(scatter)
+                        .hypot(self.config.systematic_rotation_rad);
                 }
             }
         }

@@ -36,9 +36,10 @@ fn reference_shear_constant() {
         let gain = e.gain.unwrap();
         assert!((gain - 1.0).abs() < 0.01, "gain {gain}");
         assert!(e.rotation_rad.to_degrees().abs() < 0.5, "{e:?}");
-        // The uncertainty is stated and small: the weight is exact.
-        assert!(e.rotation_uncertainty_rad.to_degrees() < 0.25, "{e:?}");
-        assert!(e.gain_uncertainty.unwrap() < 0.01, "{e:?}");
+        // The uncertainty is stated and small (the weight is exact): the
+        // method's systematic part, 0.45° and 0.9 %, and a little scatter.
+        assert!(e.rotation_uncertainty_rad.to_degrees() < 0.5, "{e:?}");
+        assert!(e.gain_uncertainty.unwrap() < 0.011, "{e:?}");
     }
     // The procedure went through each of its three steps and finished.
     let collecting = phases.iter().filter(|p| **p == Phase::Collecting).count();
@@ -54,6 +55,7 @@ fn reference_shear_constant() {
 fn recovers_random_mountings_on_19_of_20_draws() {
     let mut rng = ChaCha8Rng::seed_from_u64(0x16_2026_1217);
     let mut good = 0;
+    let mut covered = 0;
     let mut table = String::new();
     for draw in 0..20 {
         let name = Profile::STUDENTS[draw % 4];
@@ -73,6 +75,10 @@ fn recovers_random_mountings_on_19_of_20_draws() {
             let rot = rotation_error_deg(e, t);
             let gain = (e.gain.unwrap() - t.gain).abs() / t.gain;
             ok &= rot < 3.0 && gain < 0.05;
+            // The stated uncertainty covers the error.
+            covered += usize::from(rot <= 3.0 * e.rotation_uncertainty_rad.to_degrees());
+            covered +=
+                usize::from((e.gain.unwrap() - t.gain).abs() <= 3.0 * e.gain_uncertainty.unwrap());
             table += &format!(
                 "{draw:2} {name:9} turn {:7.1} -> {:7.1} deg ({rot:.2}), gain {:.3} -> {:.3} ({:.1} %)\n",
                 t.rotation_rad.to_degrees(),
@@ -86,6 +92,11 @@ fn recovers_random_mountings_on_19_of_20_draws() {
     }
     println!("{table}");
     assert!(good >= 19, "{good} of 20 within 3 deg and 5 %:\n{table}");
+    // 3 sigma covers 99.7 % of a normal error: all 80 but one or two.
+    assert!(
+        covered >= 78,
+        "{covered} of 80 errors within 3 uncertainties:\n{table}"
+    );
 }
 
 /// Without a weight the pushes give the turn (within the person's aim)
