@@ -129,16 +129,14 @@ static int near(const char *what, const float *got, const float *want, size_t n,
 #define HHD_REL_RMS 7e-7 /* measured 4.48e-7 (pair00 hhd); 1.5x margin */
 /* Sensors turned 90 deg, corrected by their mounting, against the reference
  * sensors on the same load: |v_corrected - v_reference| / |v_reference|.
- * The shipped policy measured 0.286 (0.068 before the correction began to
- * undilute the grid's zero-padded edge cells, 09f1a7a, which halved the
- * HHD tensor's error on ideal grids, 0.159 -> 0.080, yet moved this
- * nonlinear policy's answer further: 0.085 -> 0.190 there); the linear
- * fixture policy, whose answer is linear in the tensor, 0.103. What is
+ * The shipped policy measured 0.0847 (0.286 while cells the turned sensor
+ * cannot see took the nearest seen value, before 27a9a11); the linear
+ * fixture policy, whose answer is linear in the tensor, 0.104. What is
  * left: the bilinear resampling, and the grid's outer columns, which a
- * quarter turn maps outside the 13 rows (clamped). 1.5x margin each.
- * Ignoring the mounting measured 1.3 and 1.95, turning the wrong way 1.97
- * and 1.88. */
-#define MOUNTING_REL_ERROR_SHIPPED 0.43
+ * quarter turn maps outside the 13 rows (filled with their own vectors
+ * turned back). 1.5x margin each. Ignoring the mounting measured 1.3 and
+ * 1.95, turning the wrong way 1.96 and 1.91. */
+#define MOUNTING_REL_ERROR_SHIPPED 0.13
 #define MOUNTING_REL_ERROR_LINEAR 0.16
 #define SF_MAX_ABS 6e-6  /* measured 3.34e-6 (pair01 and pair02 sf); 1.5x margin */
 #define SF_REL_RMS 6e-7  /* measured 3.72e-7 (pair01 sf); 1.5x margin */

@@ -223,11 +223,11 @@ std::array<double, 3> mounted_answer(const tactile::Mounting *mounting, double t
 }
 
 // Sensors turned 90 deg with their mounting answer as the reference ones:
-// relative error measured 0.286 in tests/c/test_capi.c (the same frames and
+// relative error measured 0.0847 in tests/c/test_capi.c (the same frames and
 // policy; the figure is explained there); 1.5x margin. Ignoring the
-// mounting (1.3) or reversing it (1.97) does not.
+// mounting (1.3) or reversing it (1.96) does not.
 void test_mounting() {
-    constexpr double MOUNTING_REL_ERROR = 0.43;
+    constexpr double MOUNTING_REL_ERROR = 0.13;
     const double quarter = std::acos(0.0);
     const auto reference = mounted_answer(nullptr, 0.0);
     const double speed = std::sqrt(reference[0] * reference[0] + reference[1] * reference[1] +

@@ -670,8 +670,8 @@ def test_the_fault_limits_of_the_shaping_reach_the_controller(fixtures):
 # Sensors turned 90 deg, corrected by their mounting, against the reference
 # sensors: |v_corrected - v_reference| / |v_reference| with the shipped
 # policy, as in tests/c/test_capi.c (the same frames, where the figure is
-# explained): measured 0.286; 1.5x margin.
-MOUNTING_REL_ERROR = 0.43
+# explained): measured 0.0847; 1.5x margin.
+MOUNTING_REL_ERROR = 0.13
 
 
 def mounted_answer(mounting, turn):
