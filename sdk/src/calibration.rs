@@ -414,7 +414,6 @@ pub struct Calibrator {
     tared: bool,
     /// Recent mean shears per sensor, for steadiness.
     recent: Vec<[[f64; 2]; 2]>,
-    steady: usize,
     frames_in_step: usize,
     /// Per step, per sensor.
     sums: Vec<[Sums; 2]>,
@@ -450,7 +449,6 @@ impl Calibrator {
             phase: Phase::Waiting,
             tared: false,
             recent: Vec::with_capacity(config.settle_frames),
-            steady: 0,
             frames_in_step: 0,
             sums: vec![[Sums::default(); 2]; steps],
             notice: None,
@@ -579,7 +577,6 @@ impl Calibrator {
         }
         if !loaded {
             self.recent.clear();
-            self.steady = 0;
             if self.phase != Phase::Waiting {
                 self.phase = Phase::Settling;
             }
@@ -602,11 +599,9 @@ impl Calibrator {
         }
         self.recent.push(shear);
         if !steady {
-            self.steady = 0;
             self.phase = Phase::Settling;
             return Ok(self.progress());
         }
-        self.steady += 1;
         self.phase = Phase::Collecting;
         let step = &self.plan.steps[self.step];
         let force_base = Vector3::from(step.direction_base) * step.known_force_n.unwrap_or(1.0);
@@ -638,7 +633,6 @@ impl Calibrator {
         self.step += 1;
         self.frames_in_step = 0;
         self.recent.clear();
-        self.steady = 0;
         self.phase = if self.step >= self.plan.steps.len() {
             self.step = self.plan.steps.len() - 1;
             Phase::Finished
