@@ -16,7 +16,7 @@ use prost::Message;
 use tactile::perception::PipelineConfig;
 use tactile::policy::{INPUT_NAME, ModelMetadata, OUTPUT_NAME};
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::nets::PolicyNet;
 
 /// The ONNX operator set the graphs use.
@@ -243,15 +243,34 @@ impl Graph {
     }
 }
 
-/// The ONNX bytes of `net`, fed by a pipeline `pipeline`, carrying
-/// `model_card`.
+/// The ONNX bytes of the mean of `nets` (one net: that net alone), fed by
+/// a pipeline `pipeline`, carrying `model_card`. The members must read the
+/// same input shape.
 pub fn export(
-    net: &PolicyNet,
+    nets: &[PolicyNet],
     pipeline: &PipelineConfig,
     model_card: &serde_json::Value,
 ) -> Result<Vec<u8>> {
+    let Some(first) = nets.first() else {
+        return Err(Error::invalid("ensemble", "has no members"));
+    };
+    if nets.iter().any(|n| n.shape != first.shape) {
+        return Err(Error::invalid("ensemble", "members read different shapes"));
+    }
     let mut g = Graph::new();
-    let out = net.export(&mut g)?;
+    let outs = nets
+        .iter()
+        .map(|n| n.export(&mut g))
+        .collect::<Result<Vec<_>>>()?;
+    let out = match outs.as_slice() {
+        [one] => one.clone(),
+        many => {
+            let names: Vec<&str> = many.iter().map(String::as_str).collect();
+            let sum = g.node("Sum", &names, vec![]);
+            let share = g.constant(&[1], &[1.0 / many.len() as f32]);
+            g.node("Mul", &[&sum, &share], vec![])
+        }
+    };
     let metadata = ModelMetadata::for_pipeline(pipeline, model_card);
-    Ok(g.finish(&out, net.shape, &metadata))
+    Ok(g.finish(&out, first.shape, &metadata))
 }

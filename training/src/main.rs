@@ -69,6 +69,10 @@ struct Training {
     /// paper: 2; 0 keeps every sample, the robot at rest too).
     #[arg(long)]
     filter_factor: Option<f32>,
+    /// Train this many members (seeds SEED, SEED+1, ...; one split) and
+    /// export the mean of their velocities (default 1).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=16))]
+    members: Option<u64>,
 }
 
 #[derive(Subcommand)]
@@ -265,6 +269,9 @@ fn contacts(samples: usize, seed: u64, opts: &BuildOptions, jobs: usize) -> Resu
     Ok(d)
 }
 
+/// Members of the policy `all` ships (`--members` overrides).
+const SHIPPED_MEMBERS: u64 = 1;
+
 /// One budget for every variant (issue 17: ResNet variants used to get
 /// 15/5 epochs against 60/60): the same most epochs and the same stopping
 /// rule, overridden only by the command line, for all alike.
@@ -304,31 +311,70 @@ fn pipeline_of(repr: Repr, mode: Mode, tac: (usize, usize)) -> PipelineConfig {
     }
 }
 
-/// Trains, writes `out` and `out.json` (the card), prints a summary.
+/// Trains `members` nets (one: the variant alone), writes their mean to
+/// `out` and the card to `out.json`, prints a summary.
+#[allow(clippy::too_many_arguments)]
 fn train_and_write(
     d: &Dataset,
     pre: Option<&Dataset>,
     name: &str,
     cfg: &TrainConfig,
+    members: u64,
     out: &Path,
     data_card: serde_json::Value,
     started: Instant,
-) -> Result<TrainReport> {
-    let (net, report): (PolicyNet, TrainReport) = if name == "linear-sf" {
-        tactile_training::train::train_linear_sf(d, cfg, 1e-3)?
+) -> Result<serde_json::Value> {
+    let mut nets = Vec::new();
+    let mut reports: Vec<TrainReport> = Vec::new();
+    for k in 0..members {
+        // Member k: its own weights, noise and batches, the shared split.
+        let member_cfg = TrainConfig {
+            seed: cfg.seed + k,
+            split_seed: Some(cfg.split_seed()),
+            ..*cfg
+        };
+        let (net, report) = if name == "linear-sf" {
+            tactile_training::train::train_linear_sf(d, &member_cfg, 1e-3)?
+        } else {
+            let variant: Variant = name.parse()?;
+            let b = bar(cfg.epochs, name);
+            let r = tactile_training::train::train(d, pre, variant, &member_cfg, &b)?;
+            b.finish();
+            r
+        };
+        nets.push(net);
+        reports.push(report);
+    }
+    let first = &reports[0];
+    let (training, [_, val, test]) = if members == 1 {
+        (
+            serde_json::to_value(first)?,
+            [first.train, first.val, first.test],
+        )
     } else {
-        let variant: Variant = name.parse()?;
-        let b = bar(cfg.epochs, name);
-        let r = tactile_training::train::train(d, pre, variant, cfg, &b)?;
-        b.finish();
-        r
+        let [train, val, test] = tactile_training::train::evaluate_mean(d, &nets, cfg)?;
+        let t = json!({
+            "variant": first.variant,
+            "ensemble": {"members": members, "output": "the mean of the members' velocities",
+                         "why": "the members' errors are partly independent, so their mean's validation and test loss are lower than each one's (docs/src/training.md)"},
+            "config": cfg,
+            "samples": first.samples,
+            "kept": first.kept,
+            "speed_threshold_m_s": first.speed_threshold_m_s,
+            "split_sizes": first.split_sizes,
+            "train": train,
+            "val": val,
+            "test": test,
+            "members": reports,
+        });
+        (t, [train, val, test])
     };
-    let pipeline = pipeline_of(net.repr, d.mode, d.tac_size);
+    let pipeline = pipeline_of(nets[0].repr, d.mode, d.tac_size);
     let card = json!({
         "name": name,
-        "architecture": architecture(name, &net),
+        "architecture": architecture(name, &nets[0]),
         "data": data_card,
-        "training": report,
+        "training": training,
         "seed": cfg.seed,
         "time_s": started.elapsed().as_secs_f64(),
         "machine": {
@@ -338,28 +384,33 @@ fn train_and_write(
         },
         "tool": format!("tactile-train {}", env!("CARGO_PKG_VERSION")),
     });
-    let bytes = export::export(&net, &pipeline, &card)?;
+    let bytes = export::export(&nets, &pipeline, &card)?;
     if let Some(dir) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir)?;
     }
     std::fs::write(out, &bytes).with_context(|| format!("cannot write {}", out.display()))?;
     let card_path = out.with_extension("json");
     std::fs::write(&card_path, serde_json::to_vec_pretty(&card)?)?;
+    let members_note = if members == 1 {
+        String::new()
+    } else {
+        format!(" (mean of {members} members)")
+    };
     println!(
-        "{name}: {} samples, kept {} (≥ {:.3} m/s), split {:?}; val loss {:.5} (RMSE {:.4} m/s, cos {:.3}), test loss {:.5} (RMSE {:.4} m/s, cos {:.3}) → {}",
-        report.samples,
-        report.kept,
-        report.speed_threshold_m_s,
-        report.split_sizes,
-        report.val.loss,
-        report.val.rmse_m_s,
-        report.val.cosine,
-        report.test.loss,
-        report.test.rmse_m_s,
-        report.test.cosine,
+        "{name}{members_note}: {} samples, kept {} (≥ {:.3} m/s), split {:?}; val loss {:.5} (RMSE {:.4} m/s, cos {:.3}), test loss {:.5} (RMSE {:.4} m/s, cos {:.3}) → {}",
+        first.samples,
+        first.kept,
+        first.speed_threshold_m_s,
+        first.split_sizes,
+        val.loss,
+        val.rmse_m_s,
+        val.cosine,
+        test.loss,
+        test.rmse_m_s,
+        test.cosine,
         out.display()
     );
-    Ok(report)
+    Ok(card)
 }
 
 fn architecture(name: &str, net: &PolicyNet) -> serde_json::Value {
@@ -430,6 +481,7 @@ fn main() -> Result<()> {
                 Some(&pre),
                 "hhd-sfe-pt",
                 &cfg,
+                training.members.unwrap_or(SHIPPED_MEMBERS),
                 &models.join("hhd-sfe-pt.onnx"),
                 data_card.clone(),
                 started,
@@ -439,6 +491,7 @@ fn main() -> Result<()> {
                 None,
                 "linear-sf",
                 &cfg,
+                1,
                 &models.join("linear-sf.onnx"),
                 data_card,
                 started,
@@ -515,7 +568,17 @@ fn main() -> Result<()> {
             }
             let cfg = train_config(&training);
             let data_card = json!({"dataset": path, "pairs": d.len(), "episodes": d.episodes(), "preprocessing": d.mode.name()});
-            train_and_write(&d, pre.as_ref(), &variant, &cfg, &out, data_card, started)?;
+            let members = training.members.unwrap_or(1);
+            train_and_write(
+                &d,
+                pre.as_ref(),
+                &variant,
+                &cfg,
+                members,
+                &out,
+                data_card,
+                started,
+            )?;
         }
         Command::Check {
             reference,

@@ -94,6 +94,11 @@ impl FromStr for Variant {
 pub struct TrainConfig {
     /// Seed of weights, split, augmentation and batches.
     pub seed: u64,
+    /// Seed of the split alone, when it is not `seed`: the members of an
+    /// ensemble differ in weights, noise and batches but share one split,
+    /// so their mean can be judged on validation and test episodes none
+    /// of them saw.
+    pub split_seed: Option<u64>,
     /// How train, validation and test are split.
     pub split: SplitKind,
     /// The filter keeps speeds ≥ this × the median (the paper: 2).
@@ -124,6 +129,7 @@ impl Default for TrainConfig {
     fn default() -> Self {
         TrainConfig {
             seed: 1,
+            split_seed: None,
             split: SplitKind::Episode,
             filter_factor: 2.0,
             augment_copies: 3,
@@ -135,6 +141,13 @@ impl Default for TrainConfig {
             lr: 1e-3,
             weight_decay: 1e-4,
         }
+    }
+}
+
+impl TrainConfig {
+    /// The seed the split uses.
+    pub fn split_seed(&self) -> u64 {
+        self.split_seed.unwrap_or(self.seed)
     }
 }
 
@@ -302,7 +315,7 @@ fn prepare(d: &Dataset, cfg: &TrainConfig) -> Result<Prepared> {
     let parts = match cfg.split {
         SplitKind::Episode => {
             // Augment the training side only: validation and test stay real.
-            let s = split(d, &kept, SplitKind::Episode, cfg.seed);
+            let s = split(d, &kept, SplitKind::Episode, cfg.split_seed());
             [
                 copies(&s.train),
                 s.val.iter().map(|&i| (i, 0)).collect(),
@@ -312,7 +325,7 @@ fn prepare(d: &Dataset, cfg: &TrainConfig) -> Result<Prepared> {
         SplitKind::Sample => {
             // The paper's order: augment, then split the samples at random.
             let mut all = copies(&kept);
-            let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5b117);
+            let mut rng = ChaCha8Rng::seed_from_u64(cfg.split_seed() ^ 0x5b117);
             all.shuffle(&mut rng);
             let n_train = all.len() * 8 / 10;
             let n_val = all.len() / 10;
@@ -655,6 +668,38 @@ pub fn train(
         seconds: started.elapsed().as_secs_f64(),
     };
     Ok((net, report))
+}
+
+/// Losses of the mean of `nets` (an ensemble's members, trained by
+/// [`train`] with `cfg`'s split) on train, validation and test: what the
+/// exported mean computes.
+pub fn evaluate_mean(d: &Dataset, nets: &[PolicyNet], cfg: &TrainConfig) -> Result<[Losses; 3]> {
+    let first = nets
+        .first()
+        .ok_or_else(|| Error::invalid("ensemble", "has no members"))?;
+    let (_, norm, parts) = parts(d, first.repr, cfg)?;
+    if let Some(other) = nets.iter().find(|n| n.repr != first.repr || n.norm != norm) {
+        return Err(Error::invalid(
+            "ensemble",
+            format!(
+                "members differ in representation or scaling ({} against {}): they must share one split",
+                other.repr.name(),
+                first.repr.name()
+            ),
+        ));
+    }
+    let k = nets.len() as f64;
+    let mean = |p: &Part| -> Result<Losses> {
+        let predict = |net: &PolicyNet| predict_all(&|x| net.forward(x, false), &p.x, 512);
+        let mut sum = predict(first)?;
+        for net in &nets[1..] {
+            sum = (sum + predict(net)?)?;
+        }
+        let pred = (sum / k)?;
+        losses(&pred, &p.y, &norm)
+    };
+    let [a, b, c] = &parts;
+    Ok([mean(a)?, mean(b)?, mean(c)?])
 }
 
 /// The linear baseline: velocity as a linear map of the raw shear field,

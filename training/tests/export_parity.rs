@@ -70,7 +70,7 @@ fn net(repr: Repr, kind: Option<EncoderKind>, shape: [usize; 3], seed: u64) -> P
 
 fn check(net: &PolicyNet, pipeline: PipelineConfig) {
     let card = serde_json::json!({"test": "parity"});
-    let bytes = export(net, &pipeline, &card).unwrap();
+    let bytes = export(std::slice::from_ref(net), &pipeline, &card).unwrap();
     let mut policy =
         OnnxPolicy::from_bytes("parity", &bytes, &pipeline, &OnnxOptions::default()).unwrap();
     let shape = net.shape;

@@ -200,9 +200,12 @@ fn every_variant_trains_exports_and_runs_as_in_candle() {
     let n = 4;
     for (name, net) in &nets {
         let pipeline = pipeline_for(net.repr);
-        let bytes =
-            tactile_training::export::export(net, &pipeline, &serde_json::json!({"name": name}))
-                .unwrap();
+        let bytes = tactile_training::export::export(
+            std::slice::from_ref(net),
+            &pipeline,
+            &serde_json::json!({"name": name}),
+        )
+        .unwrap();
         let mut policy =
             OnnxPolicy::from_bytes(name, &bytes, &pipeline, &OnnxOptions::default()).unwrap();
         let mut x = Vec::new();
@@ -265,4 +268,78 @@ fn the_episode_split_keeps_validation_free_of_training_objects() {
         train_n / (cfg.augment_copies + 1) + val_n + test_n,
         report.kept
     );
+}
+
+#[test]
+fn an_ensemble_exports_the_mean_of_its_members() {
+    let (d, pre, _) = data();
+    let v: Variant = "hhd-sfe-e2e".parse().unwrap();
+    let member = |seed| {
+        let cfg = TrainConfig {
+            split_seed: Some(1),
+            ..quick(seed)
+        };
+        train(d, Some(pre), v, &cfg, &indicatif::ProgressBar::hidden()).unwrap()
+    };
+    let (a, ra) = member(1);
+    let (b, rb) = member(2);
+    assert_eq!(ra.split_sizes, rb.split_sizes, "one split");
+    assert_ne!(ra.val.loss, rb.val.loss, "different weights");
+    // One member: the mean is that member, and its losses are the report's.
+    let cfg = TrainConfig {
+        split_seed: Some(1),
+        ..quick(1)
+    };
+    let [_, val_a, _] =
+        tactile_training::train::evaluate_mean(d, std::slice::from_ref(&a), &cfg).unwrap();
+    assert!(
+        (val_a.loss - ra.val.loss).abs() < 1e-9,
+        "{val_a:?} vs {:?}",
+        ra.val
+    );
+    // Members trained on another split are refused.
+    let (other, _) = train(
+        d,
+        Some(pre),
+        v,
+        &quick(3),
+        &indicatif::ProgressBar::hidden(),
+    )
+    .unwrap();
+    let refused = tactile_training::train::evaluate_mean(d, &[a, other], &cfg);
+    assert!(refused.is_err(), "members of two splits");
+    let (a, _) = member(1);
+
+    let n = 4;
+    let [c, h, w] = a.shape;
+    let mut x = Vec::new();
+    for i in 0..n {
+        d.sample(a.repr, i * 5, &mut x);
+    }
+    let t = Tensor::from_slice(&x, (n, c, h, w), &Device::Cpu).unwrap();
+    let pa = a.predict(&t).unwrap().to_vec2::<f32>().unwrap();
+    let pb = b.predict(&t).unwrap().to_vec2::<f32>().unwrap();
+    let pipeline = pipeline_for(a.repr);
+    let nets = [a, b];
+    let bytes =
+        tactile_training::export::export(&nets, &pipeline, &serde_json::json!({"name": "mean"}))
+            .unwrap();
+    let mut policy =
+        OnnxPolicy::from_bytes("mean", &bytes, &pipeline, &OnnxOptions::default()).unwrap();
+    let got = policy.infer_batch(&x, n).unwrap();
+    for i in 0..n {
+        for k in 0..3 {
+            let want = 0.5 * (pa[i][k] + pb[i][k]);
+            assert!(
+                (got[i][k] - want).abs() <= 1e-5,
+                "sample {i}: ONNX Runtime {:?}, mean of members {want}",
+                got[i]
+            );
+        }
+        assert!(pa[i] != pb[i], "the members differ, so the mean is a test");
+    }
+    // The ensemble's validation loss is the mean prediction's, not a
+    // member's.
+    let [_, val, _] = tactile_training::train::evaluate_mean(d, &nets, &cfg).unwrap();
+    assert!(val.loss != ra.val.loss && val.loss != rb.val.loss);
 }
