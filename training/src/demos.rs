@@ -34,6 +34,12 @@ pub struct DemoConfig {
     /// Range of the demonstrator's per-leg force limit, N (`None`: that of
     /// [`Tour::across`]).
     pub effort_n: Option<[f64; 2]>,
+    /// The demonstrator's pauses with the hand off the object: the chance
+    /// of one after each leg and its length, s (`None`: those of
+    /// [`Tour::across`]). The gel's shear takes seconds to creep back after
+    /// a release; a pause longer than that shows the policy what a released
+    /// object looks like.
+    pub pauses: Option<(f64, f64)>,
 }
 
 impl Default for DemoConfig {
@@ -45,6 +51,7 @@ impl Default for DemoConfig {
             state_hz: 100.0,
             seed: 1,
             effort_n: None,
+            pauses: None,
         }
     }
 }
@@ -92,6 +99,16 @@ pub fn episode_world(config: &DemoConfig, index: usize) -> Result<WorldConfig> {
             ));
         }
         tour.force_range_n = [lo, hi];
+    }
+    if let Some((chance, seconds)) = config.pauses {
+        if !((0.0..=1.0).contains(&chance) && seconds.is_finite() && seconds > 0.0) {
+            return Err(crate::Error::invalid(
+                "demonstration pauses",
+                format!("chance {chance}, {seconds} s: want a chance in 0..=1 and seconds > 0"),
+            ));
+        }
+        tour.pause_probability = chance;
+        tour.pause_s = seconds;
     }
     let mut world = WorldConfig::new(profile, Operator::Tour(tour), PipelineConfig::default());
     world.seed = seed;
@@ -144,6 +161,30 @@ mod tests {
             };
             let err = episode_world(&config, 3).unwrap_err().to_string();
             assert!(err.contains("demonstration effort"), "{bad:?}: {err}");
+        }
+    }
+
+    #[test]
+    fn the_demonstrators_pauses_reach_their_tour_and_are_checked() {
+        let config = DemoConfig {
+            pauses: Some((0.5, 2.5)),
+            ..DemoConfig::default()
+        };
+        match episode_world(&config, 3).unwrap().operator {
+            Operator::Tour(t) => assert_eq!((t.pause_probability, t.pause_s), (0.5, 2.5)),
+            other => panic!("a tour, not {other:?}"),
+        }
+        match episode_world(&DemoConfig::default(), 3).unwrap().operator {
+            Operator::Tour(t) => assert_eq!((t.pause_probability, t.pause_s), (0.25, 0.6)),
+            other => panic!("a tour, not {other:?}"),
+        }
+        for bad in [(1.5, 2.0), (-0.1, 2.0), (0.5, 0.0), (0.5, f64::INFINITY)] {
+            let config = DemoConfig {
+                pauses: Some(bad),
+                ..DemoConfig::default()
+            };
+            let err = episode_world(&config, 3).unwrap_err().to_string();
+            assert!(err.contains("demonstration pauses"), "{bad:?}: {err}");
         }
     }
 }

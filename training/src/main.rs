@@ -96,6 +96,10 @@ enum Command {
         /// the simulated demonstrator's 2,12).
         #[arg(long, value_name = "LOW,HIGH", value_parser = parse_effort)]
         effort: Option<[f64; 2]>,
+        /// The demonstrator's pauses with the hand off: the chance of one
+        /// after each leg and its length in s (default: 0.25,0.6).
+        #[arg(long, value_name = "CHANCE,SECONDS", value_parser = parse_pauses)]
+        pauses: Option<(f64, f64)>,
         #[command(flatten)]
         build: Build,
         #[command(flatten)]
@@ -122,6 +126,10 @@ enum Command {
         /// the simulated demonstrator's 2,12).
         #[arg(long, value_name = "LOW,HIGH", value_parser = parse_effort)]
         effort: Option<[f64; 2]>,
+        /// The demonstrator's pauses with the hand off: the chance of one
+        /// after each leg and its length in s (default: 0.25,0.6).
+        #[arg(long, value_name = "CHANCE,SECONDS", value_parser = parse_pauses)]
+        pauses: Option<(f64, f64)>,
         /// Keep the first K recordings (each is ~300 MB; all 62 are 19 GB).
         #[arg(long, default_value_t = 1)]
         keep: usize,
@@ -198,6 +206,15 @@ fn parse_effort(s: &str) -> std::result::Result<[f64; 2], String> {
     let (lo, hi) = s.split_once(',').ok_or("want LOW,HIGH in N, e.g. 2,20")?;
     let n = |v: &str| v.trim().parse::<f64>().map_err(|e| format!("{v:?}: {e}"));
     Ok([n(lo)?, n(hi)?])
+}
+
+/// `CHANCE,SECONDS`.
+fn parse_pauses(s: &str) -> std::result::Result<(f64, f64), String> {
+    let (c, t) = s
+        .split_once(',')
+        .ok_or("want CHANCE,SECONDS, e.g. 0.5,2.5")?;
+    let n = |v: &str| v.trim().parse::<f64>().map_err(|e| format!("{v:?}: {e}"));
+    Ok((n(c)?, n(t)?))
 }
 
 fn workers(build: &Build) -> usize {
@@ -446,6 +463,7 @@ fn main() -> Result<()> {
             episodes,
             contacts: n_contacts,
             effort,
+            pauses,
             build,
             training,
         } => {
@@ -456,6 +474,7 @@ fn main() -> Result<()> {
                 episodes,
                 seed: training.seed,
                 effort_n: effort,
+                pauses,
                 ..DemoConfig::default()
             };
             let (d, eps) = run_demos(&config, &work.join("demos"), &opts, 1, jobs)?;
@@ -505,6 +524,7 @@ fn main() -> Result<()> {
             seconds,
             seed,
             effort,
+            pauses,
             keep,
             build,
         } => {
@@ -514,6 +534,7 @@ fn main() -> Result<()> {
                 seconds,
                 seed,
                 effort_n: effort,
+                pauses,
                 ..DemoConfig::default()
             };
             let (d, _) = run_demos(&config, &out, &opts, keep, workers(&build))?;
