@@ -70,9 +70,9 @@ struct Training {
     #[arg(long)]
     filter_factor: Option<f32>,
     /// Train this many members (seeds SEED, SEED+1, ...; one split) and
-    /// export the mean of their velocities (default 1).
-    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=16))]
-    members: Option<u64>,
+    /// export the mean of their velocities.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=16))]
+    members: u64,
 }
 
 #[derive(Subcommand)]
@@ -201,20 +201,21 @@ fn bar(len: usize, what: &str) -> ProgressBar {
     b
 }
 
+/// `A,B`: two numbers separated by a comma (`example` says which).
+fn two_numbers(s: &str, example: &str) -> std::result::Result<(f64, f64), String> {
+    let (a, b) = s.split_once(',').ok_or(format!("want {example}"))?;
+    let n = |v: &str| v.trim().parse::<f64>().map_err(|e| format!("{v:?}: {e}"));
+    Ok((n(a)?, n(b)?))
+}
+
 /// `LOW,HIGH` in newtons.
 fn parse_effort(s: &str) -> std::result::Result<[f64; 2], String> {
-    let (lo, hi) = s.split_once(',').ok_or("want LOW,HIGH in N, e.g. 2,20")?;
-    let n = |v: &str| v.trim().parse::<f64>().map_err(|e| format!("{v:?}: {e}"));
-    Ok([n(lo)?, n(hi)?])
+    two_numbers(s, "LOW,HIGH in N, e.g. 2,20").map(|(lo, hi)| [lo, hi])
 }
 
 /// `CHANCE,SECONDS`.
 fn parse_pauses(s: &str) -> std::result::Result<(f64, f64), String> {
-    let (c, t) = s
-        .split_once(',')
-        .ok_or("want CHANCE,SECONDS, e.g. 0.5,2.5")?;
-    let n = |v: &str| v.trim().parse::<f64>().map_err(|e| format!("{v:?}: {e}"));
-    Ok((n(c)?, n(t)?))
+    two_numbers(s, "CHANCE,SECONDS, e.g. 0.5,2.5")
 }
 
 fn workers(build: &Build) -> usize {
@@ -286,9 +287,6 @@ fn contacts(samples: usize, seed: u64, opts: &BuildOptions, jobs: usize) -> Resu
     Ok(d)
 }
 
-/// Members of the policy `all` ships (`--members` overrides).
-const SHIPPED_MEMBERS: u64 = 1;
-
 /// One budget for every variant (issue 17: ResNet variants used to get
 /// 15/5 epochs against 60/60): the same most epochs and the same stopping
 /// rule, overridden only by the command line, for all alike.
@@ -340,7 +338,7 @@ fn train_and_write(
     out: &Path,
     data_card: serde_json::Value,
     started: Instant,
-) -> Result<serde_json::Value> {
+) -> Result<()> {
     let mut nets = Vec::new();
     let mut reports: Vec<TrainReport> = Vec::new();
     for k in 0..members {
@@ -427,7 +425,7 @@ fn train_and_write(
         test.cosine,
         out.display()
     );
-    Ok(card)
+    Ok(())
 }
 
 fn architecture(name: &str, net: &PolicyNet) -> serde_json::Value {
@@ -500,7 +498,7 @@ fn main() -> Result<()> {
                 Some(&pre),
                 "hhd-sfe-pt",
                 &cfg,
-                training.members.unwrap_or(SHIPPED_MEMBERS),
+                training.members,
                 &models.join("hhd-sfe-pt.onnx"),
                 data_card.clone(),
                 started,
@@ -589,13 +587,12 @@ fn main() -> Result<()> {
             }
             let cfg = train_config(&training);
             let data_card = json!({"dataset": path, "pairs": d.len(), "episodes": d.episodes(), "preprocessing": d.mode.name()});
-            let members = training.members.unwrap_or(1);
             train_and_write(
                 &d,
                 pre.as_ref(),
                 &variant,
                 &cfg,
-                members,
+                training.members,
                 &out,
                 data_card,
                 started,
