@@ -67,7 +67,7 @@ fn free_udp_address() -> String {
 }
 
 /// `tactile run --embodiment EMBODIMENT` with a 3 N push along the tool's
-/// x for 2 s and the reference policy: its JSON report.
+/// x for 2 s and the reference policy (fast perception): its JSON report.
 fn push(embodiment: &str) -> Value {
     // A fault's flight log goes to a scratch file, not the source tree.
     let flight_log = std::env::temp_dir()
@@ -91,6 +91,12 @@ fn push(embodiment: &str) -> Value {
         "2",
         "--policy",
         "reference",
+        // The fast perception (a few ms a frame pair) rather than compat
+        // (70-100 ms here): a compat run sees ~12 frames a second when idle,
+        // and a loaded machine starved one of all of them (the robot never
+        // moved). The stream, not perception, is under test.
+        "--mode",
+        "fast",
         "--json",
     ]);
     serde_json::from_str(common::ok(&run).trim()).unwrap()
