@@ -1,6 +1,6 @@
 //! `tactile demo`: in the realistic world the shipped policy reaches as
-//! many (robot, goal) pairs as measured (5 of 12: it does not qualify there
-//! yet, issue 17; 12 of 12 in the world before the nuisances), its paths
+//! many (robot, goal) pairs as measured (12 of 12; 5 of 12 with the models
+//! before the shipped recipe, docs/src/training.md), its paths
 //! no further from straight than measured (with a margin), and the demo
 //! writes its tables (read back: each chart has its own table's numbers)
 //! and pictures.
@@ -31,9 +31,8 @@ fn the_shipped_policy_reaches_all_twelve_goals() {
     let successes = trials.iter().filter(|t| t["success"] == true).count();
     eprintln!("{text}");
     // The demo runs in simulated time from fixed seeds: the same count
-    // every run (5/12 on a clean clone, 2026-12-18; 12/12 before the
-    // world's nuisances).
-    assert_eq!(successes, 5, "{successes}/12 goals reached");
+    // every run (12/12, 2026-12-18, the shipped recipe's model).
+    assert_eq!(successes, 12, "{successes}/12 goals reached");
     let row = &report["tables"][0];
     assert_eq!(row["successes"].as_u64(), Some(successes as u64));
     for cell in row["cells"].as_array().unwrap() {
@@ -54,14 +53,14 @@ fn the_shipped_policy_reaches_all_twelve_goals() {
     std::fs::remove_dir_all(dir).ok();
 }
 
-/// Table I's means (mm) as measured in the realistic world (2026-12-18, a
-/// clean clone; before the nuisances 14.1, 29.6, 13.3, 45.9); the bound is
-/// 1.5x.
+/// Table I's means (mm) as measured in the realistic world (2026-12-18,
+/// the shipped recipe's model; the models before it 88.4, 99.8, 80.5,
+/// 83.8); the bound is 1.5x.
 const FRECHET_MM: [(&str, f64); 4] = [
-    ("lbr_med", 88.4),
-    ("panda", 99.8),
-    ("gantry3d", 80.5),
-    ("duaro1", 83.8),
+    ("lbr_med", 6.0),
+    ("panda", 8.5),
+    ("gantry3d", 6.0),
+    ("duaro1", 10.3),
 ];
 
 /// The robots as the tables name them, by embodiment.

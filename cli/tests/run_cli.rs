@@ -33,10 +33,8 @@ fn a_push_run_reports_the_contract_fields_and_moves_along_tool_x() {
         "1.0",
         "--mode",
         "fast",
-        // The ideal world: the test checks the direction to 5 mm; the
-        // shipped policy does not qualify in the realistic one yet (issue 17).
-        "--world",
-        "ideal",
+        // The realistic world (the default), where the shipped policy
+        // qualifies.
         "--json",
     ]));
     for key in [
@@ -60,7 +58,10 @@ fn a_push_run_reports_the_contract_fields_and_moves_along_tool_x() {
         end[1] - start[1] > 0.02,
         "moved along base y: {start:?} -> {end:?}"
     );
-    assert!((end[0] - start[0]).abs() < 0.005 && (end[2] - start[2]).abs() < 0.005);
+    // Across the push: measured 4.8 mm (x -2.2, z -4.3 mm; 2026-12-18,
+    // 66 mm along it), bound 1.5x.
+    let across = (end[0] - start[0]).hypot(end[2] - start[2]);
+    assert!(across < 0.0075, "{across} m across: {start:?} -> {end:?}");
     // The Panda's derived operating speed (profiles/panda.toml).
     assert!(report["max_speed"].as_f64().unwrap() <= 0.415 + 1e-9);
     assert_eq!(report["faults"], serde_json::json!([]));

@@ -54,7 +54,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         report.missed_deadlines
     );
     // A compliant robot yields along the push: at least 2 cm and within
-    // about 25 degrees of it (the shipped policy: about 24 cm, cosine 1.00).
+    // about 25 degrees of it (the shipped policy: about 22 cm, cosine 1.00).
     if moved.norm() < 0.02 || cos < 0.9 {
         return Err(format!("the robot did not yield to the push: {moved:?}").into());
     }

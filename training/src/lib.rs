@@ -10,6 +10,8 @@
 //! - [`nets`]: the encoders (SFE, 3-layer CNN, ResNet-18) and the MLP, in
 //!   candle.
 //! - [`train`]: pre-training, behaviour cloning, the linear baseline.
+//! - [`recipe`]: the shipped policy's recipe, the defaults of
+//!   `tactile-train all`.
 //! - [`export`]: ONNX in the model contract of docs/src/model-contract.md, built with the
 //!   ONNX schema's generated types (candle-onnx), normalisation inside.
 //!
@@ -21,6 +23,7 @@ pub mod error;
 pub mod export;
 pub mod nets;
 pub mod pretrain;
+pub mod recipe;
 pub mod train;
 
 pub use error::{Error, Result};

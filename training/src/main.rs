@@ -20,6 +20,7 @@ use tactile::perception::{Mode, PipelineConfig, Representation};
 use tactile_training::dataset::{self, BuildOptions, Dataset, Repr, SplitKind};
 use tactile_training::demos::{self, DemoConfig, Episode};
 use tactile_training::nets::PolicyNet;
+use tactile_training::recipe::SHIPPED;
 use tactile_training::train::{TrainConfig, TrainReport, Variant};
 use tactile_training::{export, pretrain};
 
@@ -65,20 +66,23 @@ struct Training {
     /// loss (default 10; 0: never early).
     #[arg(long)]
     patience: Option<usize>,
-    /// The filter keeps samples at least this × the median speed (the
-    /// paper: 2; 0 keeps every sample, the robot at rest too).
+    /// The filter keeps samples at least this × the median speed (default:
+    /// the paper's 2; `all`: the shipped recipe's 0, which keeps every
+    /// sample, the robot at rest too).
     #[arg(long)]
     filter_factor: Option<f32>,
     /// Train this many members (seeds SEED, SEED+1, ...; one split) and
-    /// export the mean of their velocities.
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=16))]
-    members: u64,
+    /// export the mean of their velocities (default: 1; `all`: the shipped
+    /// recipe's 3).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=16))]
+    members: Option<u64>,
 }
 
 #[derive(Subcommand)]
 enum Command {
     /// Everything `make train` does: demonstrations, the dataset, the
-    /// pre-training set, the default policy and the linear baseline.
+    /// pre-training set, the default policy and the linear baseline, by
+    /// the shipped recipe unless told otherwise (tactile_training::recipe).
     All {
         /// Where the models and their cards go.
         #[arg(long, default_value = "models")]
@@ -86,18 +90,19 @@ enum Command {
         /// Where the recordings and datasets go.
         #[arg(long, default_value = "out/train")]
         work: PathBuf,
-        /// Demonstration episodes.
-        #[arg(long, default_value_t = 62)]
-        episodes: usize,
+        /// Demonstration episodes (default: the shipped recipe's 124).
+        #[arg(long)]
+        episodes: Option<usize>,
         /// Pre-training contacts.
         #[arg(long, default_value_t = 2000)]
         contacts: usize,
         /// The demonstrator's force limit per leg, LOW,HIGH in N (default:
-        /// the simulated demonstrator's 2,12).
+        /// the shipped recipe's 1,10).
         #[arg(long, value_name = "LOW,HIGH", value_parser = parse_effort)]
         effort: Option<[f64; 2]>,
         /// The demonstrator's pauses with the hand off: the chance of one
-        /// after each leg and its length in s (default: 0.25,0.6).
+        /// after each leg and its length in s (default: the shipped
+        /// recipe's 0.5,2.5).
         #[arg(long, value_name = "CHANCE,SECONDS", value_parser = parse_pauses)]
         pauses: Option<(f64, f64)>,
         #[command(flatten)]
@@ -469,10 +474,10 @@ fn main() -> Result<()> {
             let opts = options(&build)?;
             let jobs = workers(&build);
             let config = DemoConfig {
-                episodes,
+                episodes: episodes.unwrap_or(SHIPPED.episodes),
                 seed: training.seed,
-                effort_n: effort,
-                pauses,
+                effort_n: Some(effort.unwrap_or(SHIPPED.effort_n)),
+                pauses: Some(pauses.unwrap_or(SHIPPED.pauses)),
                 ..DemoConfig::default()
             };
             let (d, eps) = run_demos(&config, &work.join("demos"), &opts, 1, jobs)?;
@@ -492,13 +497,16 @@ fn main() -> Result<()> {
                 "pretraining": {"contacts": pre.len(), "what": "random shear, pressing and torsion on random objects, gels and lighting"},
                 "preprocessing": d.mode.name(),
             });
-            let cfg = train_config(&training);
+            let cfg = TrainConfig {
+                filter_factor: training.filter_factor.unwrap_or(SHIPPED.filter_factor),
+                ..train_config(&training)
+            };
             train_and_write(
                 &d,
                 Some(&pre),
                 "hhd-sfe-pt",
                 &cfg,
-                training.members,
+                training.members.unwrap_or(SHIPPED.members),
                 &models.join("hhd-sfe-pt.onnx"),
                 data_card.clone(),
                 started,
@@ -592,7 +600,7 @@ fn main() -> Result<()> {
                 pre.as_ref(),
                 &variant,
                 &cfg,
-                training.members,
+                training.members.unwrap_or(1),
                 &out,
                 data_card,
                 started,
