@@ -142,9 +142,13 @@ fn a_run_on_a_description_file_completes_with_its_shaping() {
     // A 3 N push on the reference policy asks 3 / 30 = 0.1 m/s; the file caps it at 20 mm/s.
     let file = panda_with(&dir, "\n[shaping]\nmax_speed = \"20 mm/s\"\n");
     let spec = format!("sim:{}", file.display());
+    // A fault's flight log goes to the scratch dir, not the source tree.
+    let log = dir.join("flight.json");
     for embodiment in [spec.as_str(), file.to_str().unwrap()] {
         let out = ok(&tactile(&[
             "run",
+            "--flight-log",
+            log.to_str().unwrap(),
             "--embodiment",
             embodiment,
             "--policy",
@@ -246,8 +250,11 @@ fn a_profile_in_the_profiles_dir_is_found_by_name() {
         checked.contains("robot mine: delta_pose commands at 50 Hz"),
         "{checked}"
     );
+    let log = dir.join("flight.json");
     let out = ok(&run(&[
         "run",
+        "--flight-log",
+        log.to_str().unwrap(),
         "--embodiment",
         "sim:mine",
         "--policy",
