@@ -168,7 +168,7 @@ fn the_verdict_fails_defective_policies_and_passes_good_ones() {
             ));
         }
     }
-    let (defective, no_move) = verdicts[2..].split_at(defects.len());
+    let (no_move, defective) = verdicts[2..].split_last().unwrap();
     for q in defective {
         if fails(q) < 3 {
             problems.push(format!(
@@ -178,7 +178,6 @@ fn the_verdict_fails_defective_policies_and_passes_good_ones() {
             ));
         }
     }
-    let no_move = &no_move[0];
     if fails(no_move) < 4 {
         problems.push(format!(
             "{} fails on only {} of 4 robots",
