@@ -31,6 +31,25 @@ SHARED_ENV := $(if $(wildcard $(SHARED_DIR)/reference),TACTILE_SHARED_DIR=$(SHAR
 PREFIX ?= /usr/local
 PROFILE ?= release
 
+# What the debug library and tool are built with. Alone (make lib, make
+# install PROFILE=debug) the two packages. make test passes TEST_BUILD
+# instead: cargo resolves a dependency's features over the packages a
+# command selects, so `-p tactile-capi -p tactile-cli` builds serde,
+# tactile and everything between them with other features than `cargo test
+# --workspace` did (training's candle enables more of them), and rebuilt
+# it all: 102 s for the library and 86 s for the header test on a clean
+# clone (2026-12-18). The whole workspace's lib, bins and tests, as cargo
+# test built them, are fresh and uplift target/debug/libtactile.a.
+LIB_BUILD ?= -p tactile-capi -p tactile-cli
+TEST_BUILD := --workspace --lib --bins --tests
+
+# The fault-injection builds: the SDK's test (make test) and the C one's
+# library (make test-c-panics) select the same packages and targets, so
+# tactile and tactile-sim are built with the feature once. (Without
+# `--test realtime` the library's build would not take the dev-dependencies'
+# features, and would rebuild them.)
+FAULTS := -p tactile-sim -p tactile-capi --features tactile-capi/fault-injection --test realtime
+
 CC ?= cc
 CXX ?= c++
 CWARN := -Wall -Wextra -Werror -pedantic
@@ -66,12 +85,13 @@ test: lint
 		"skipped there, needing features: pipeline_reference, opencv_parity (record, opencv), gcode_link, gcode_wire, gcode_virtual_printer (gcode)"
 	$(SHARED_ENV) $(CARGO) test -p tactile --no-default-features --quiet
 	@echo "a panic injected in each stage of the SDK (the fault-injection feature, never shipped):"
-	$(CARGO) test -p tactile-sim --features fault-injection --quiet --test realtime a_panic_in_any_stage
+	$(CARGO) test $(FAULTS) --quiet a_panic_in_any_stage
 	$(VENV_PY) bench/python_pipeline.py --check
 	TACTILE_BIN=target/debug/tactile $(VENV_PY) -m pytest -q -rs tests/python
 	$(MAKE) --no-print-directory study QUICK=1
-	$(CARGO) run --quiet -p tactile-examples --example closed_loop
-	$(MAKE) --no-print-directory test-cpp test-c-panics test-c-threads test-python test-wheel test-install check-abi docs
+	$(CARGO) run --quiet --example closed_loop
+	$(MAKE) --no-print-directory test-cpp test-c-panics test-c-threads test-python test-wheel test-install check-abi docs \
+		LIB_BUILD="$(TEST_BUILD)"
 	$(MAKE) --no-print-directory fuzz FUZZ_SECONDS=20
 
 # The full forms of the acceptance experiments that make test runs reduced
@@ -132,13 +152,13 @@ fuzz: setup
 
 # libtactile.so with only tactile_* exported (see scripts/link-libtactile.sh).
 lib: setup
-	$(CARGO) build --quiet -p tactile-capi -p tactile-cli
+	$(CARGO) build --quiet $(LIB_BUILD)
 	scripts/link-libtactile.sh debug out/lib
 
 # Regenerate include/tactile.h from capi/ (commit the result); the test
 # says when it rewrote it. The only recipe that sets TACTILE_BLESS_HEADER.
 header:
-	TACTILE_BLESS_HEADER=1 $(CARGO) test --quiet -p tactile-capi --test header -- --nocapture
+	TACTILE_BLESS_HEADER=1 $(CARGO) test --quiet --workspace --test header -- --nocapture
 
 # The C API from C99 under AddressSanitizer and UBSan, and the header on
 # its own as C99, C11, C++11 and C++17 with warnings as errors.
@@ -163,9 +183,9 @@ test-c: lib
 # feature and linked apart in out/lib-faults (never installed or shipped).
 # The shipped build's archive is put back at once.
 test-c-panics: test-c
-	$(CARGO) build --quiet -p tactile-capi --features fault-injection
+	$(CARGO) build --quiet $(FAULTS) --lib
 	mkdir -p out/lib-faults && cp target/debug/libtactile.a out/lib-faults/libtactile-faults.a
-	$(CARGO) build --quiet -p tactile-capi
+	$(CARGO) build --quiet $(LIB_BUILD)
 	scripts/link-libtactile.sh debug out/lib-faults out/lib-faults/libtactile-faults.a
 	$(CC) -std=c99 $(CWARN) $(SAN) -g -Iinclude tests/c/test_panics.c -o out/test_panics \
 		-Lout/lib-faults -ltactile -Wl,-rpath,$(CURDIR)/out/lib-faults -lpthread
@@ -204,7 +224,7 @@ test-wheel: wheel
 # Install the library, headers, CMake package, tactile.pc, the `tactile`
 # tool, the shipped models and the robot description files under PREFIX.
 install:
-	$(CARGO) build --quiet $(if $(filter release,$(PROFILE)),--release) -p tactile-capi -p tactile-cli
+	$(CARGO) build --quiet $(if $(filter release,$(PROFILE)),--release -p tactile-capi -p tactile-cli,$(LIB_BUILD))
 	scripts/install.sh $(PREFIX) $(PROFILE)
 
 # The installed `tactile`, copied away from the source tree, finds the
@@ -226,7 +246,7 @@ test-cpp: test-c
 
 # The committed header and ABI baseline match what the sources build.
 check-abi: lib
-	env -u TACTILE_BLESS_HEADER $(CARGO) test --quiet -p tactile-capi --test header
+	env -u TACTILE_BLESS_HEADER $(CARGO) test --quiet --workspace --test header
 	scripts/check-abi.sh out/lib/libtactile.so include/tactile.h
 	scripts/check-abi.sh --self-test out/lib/libtactile.so include/tactile.h
 

@@ -141,9 +141,11 @@ fn the_verdict_fails_defective_policies_and_passes_good_ones() {
         std::fs::read(find_model("hhd-sfe-pt").unwrap()).unwrap(),
     )
     .unwrap();
-    // The reference as a candidate would reuse its own trials and pass by
-    // construction; as gain x1 it runs them again, so its pass can fail.
-    let reference = Candidate::reference().with_defect(Defect::Gain { factor: 1.0 });
+    // The reference reuses its own trials, the thresholds' basis, and so
+    // passes by construction: each rule admits the reference's own figure.
+    // Run again (as gain x1) it gave the same figures to the last digit
+    // (2026-12-18), so a rerun cost 12 trials of 84 and could not fail.
+    let reference = Candidate::reference();
     let defects = defects();
     let mut candidates = vec![shipped.clone(), reference];
     candidates.extend(defects.iter().map(|&d| shipped.clone().with_defect(d)));
