@@ -17,8 +17,10 @@ fn successes(profile: &Profile) -> (usize, Vec<f64>) {
     let mut n = 0;
     for (g, goal) in goals(&profile.robot.workspace).into_iter().enumerate() {
         // In the ideal world: this is a test of the calibration, and the
-        // shipped policy does not yet qualify in the realistic one (issue
-        // 17: it reached 3 of 6 calibrated goals there, the retrained 1 of 6).
+        // world's nuisances would blur it. (It moved here when the models
+        // before the shipped recipe did not qualify in the realistic world,
+        // where they reached 3 and 1 of 6 calibrated goals; the shipped
+        // recipe's model has not been measured there.)
         let spec = TrialSpec {
             nuisances: tactile_sim::Nuisances::none(),
             ..TrialSpec::new(goal, loaded.pipeline, g, 1 + g as u64, 8.0)

@@ -1014,9 +1014,13 @@ mod tests {
             }
         }
 
-        // Silence: no cycle for silent_after (cycle + 25 ms = 29 ms).
-        let (mut a, to, _from) = connected(config());
+        // Silence: no cycle for silent_after (cycle + 25 ms = 29 ms), counted
+        // from the last reading's arrival. That reading (cycle 0) is sent
+        // inside connected(), so the clock starts before it: started after
+        // connected() returned, a loaded machine's few ms between the two
+        // read as a fault 25.4 ms "early" (make test, 2026-12-18).
         let silent_from = Instant::now();
+        let (mut a, to, _from) = connected(config());
         drop(to);
         let fault = loop {
             match a.state() {
