@@ -10,6 +10,7 @@ CARGO="${CARGO:-cargo}"
 # One suite per line: cargo test arguments.
 SUITES=(
     "-p tactile --lib -- controller::runner embodiment::cyclic"
+    "-p tactile --test gcode_wire"
     "-p tactile-sim --test realtime --test udp_embodiment"
     "-p tactile-firmware-bridge --test loopback"
     "-p tactile-cli --test bridge_cli --test gantry_cli --test run_cli"

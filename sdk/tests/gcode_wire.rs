@@ -213,7 +213,12 @@ fn a_firmware_error_sends_m410_then_m112_when_m410_goes_unanswered() {
         waited >= Duration::from_millis(350) && waited < Duration::from_millis(900),
         "M112 after {waited:?} (stop_timeout 400 ms)"
     );
-    assert_eq!(g.stop_outcome(), Some(StopOutcome::EmergencyStopSent));
+    // M112 is sent once its write returns, which may be after the
+    // firmware read it: wait for the outcome (stop_outcome() is a snapshot).
+    assert_eq!(
+        g.wait_stopped(Duration::from_secs(1)),
+        Some(StopOutcome::EmergencyStopSent)
+    );
     let e = g.state().expect_err("faulted");
     assert_eq!(embodiment_fault(&e), EmbodimentFault::Firmware, "{e}");
     assert_eq!(g.stats().emergency_stops, 1);

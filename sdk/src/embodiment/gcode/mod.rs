@@ -607,6 +607,7 @@ impl IoThread {
     fn run(mut self) {
         let _ = serialport::SerialPort::clear(&self.port, serialport::ClearBuffer::Input);
         // The handshake.
+        self.publish();
         self.flush();
         self.publish();
         let mut buf = [0u8; 512];
@@ -630,7 +631,16 @@ impl IoThread {
             }
             self.take_requests();
             self.link.poll(monotonic_ns());
+            // Published before it is written: whoever sees a line on the
+            // wire (the firmware, then its user) must find the state that
+            // sent it (a fault, the stop under way, the commanded
+            // position) already there. Writing first let wait_stopped()
+            // return None at an M410 the firmware had just answered.
+            if self.link.take_changed() {
+                self.publish();
+            }
             self.flush();
+            // A failed write faults the link.
             if self.link.take_changed() {
                 self.publish();
             }
