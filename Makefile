@@ -18,6 +18,7 @@ export ORT_DYLIB_PATH ?= $(CURDIR)/.deps/onnxruntime/lib/libonnxruntime.so
 .PHONY: setup demo train train-check test lint qualify bench compare clean lib header check-abi test-c test-c-panics test-c-threads test-cpp test-python install test-install fuzz docs wheel test-wheel test-under-load study
 
 FUZZ_SECONDS ?= 60
+FUZZ_SANITIZER ?= none
 
 # Only `make header` may rewrite include/tactile.h: a TACTILE_BLESS_HEADER
 # in the caller's environment does not reach any other recipe.
@@ -79,10 +80,23 @@ lint: setup
 	$(CARGO) clippy -p tactile --no-default-features --all-targets --quiet -- -D warnings
 	$(CARGO) clippy -p tactile-firmware-bridge --no-default-features --lib --quiet -- -D warnings
 
-test: lint
+# make test lints as it builds: every cargo command in it compiles the
+# workspace's crates with clippy-driver and -D warnings
+# (scripts/clippy-rustc.sh), so the build the tests run from is the lint
+# that make lint's cargo clippy does in check mode, over the same targets
+# (lib, bins, tests and examples; the benches built, not run), and the
+# dependencies are compiled once. The core alone and the fault-injection
+# builds are linted too.
+test: export RUSTC_WORKSPACE_WRAPPER := $(CURDIR)/scripts/clippy-rustc.sh
+test: setup
+	$(CARGO) fmt --all -- --check
+	scripts/clippy-rustc.sh --self-test
+	$(CARGO) test --workspace --benches --no-run --quiet
+	$(CARGO) clippy -p tactile-firmware-bridge --no-default-features --lib --quiet -- -D warnings
 	env -u TACTILE_BLESS_HEADER $(SHARED_ENV) $(CARGO) test --workspace --quiet
 	@echo "the core alone (tactile --no-default-features): pipeline, policy, controller;" \
 		"skipped there, needing features: pipeline_reference, opencv_parity (record, opencv), gcode_link, gcode_wire, gcode_virtual_printer (gcode)"
+	$(SHARED_ENV) $(CARGO) test -p tactile --no-default-features --benches --no-run --quiet
 	$(SHARED_ENV) $(CARGO) test -p tactile --no-default-features --quiet
 	@echo "a panic injected in each stage of the SDK (the fault-injection feature, never shipped):"
 	$(CARGO) test $(FAULTS) --quiet a_panic_in_any_stage
@@ -132,7 +146,14 @@ test-under-load: setup
 # the recording reader, the firmware bridge's codec and its handshake and
 # session logic, and the industrial adapters' codecs (RSI, EGM, RTDE, J519). make test gives each
 # 20 s; `make fuzz FUZZ_SECONDS=3600` for a real run (per target).
-# The machine's stable toolchain is told to accept the sanitizer flags.
+# No sanitizer by default (FUZZ_SANITIZER=address for one): the code under
+# fuzzing is safe Rust, where a bug is a panic, a hang or a blown memory
+# limit, which libFuzzer catches without ASan; ASan's allocator made the
+# recording target run 5,484 inputs in 20 s against 1,072,762 without it,
+# the bridge codec 3.0 M against 12.3 M, and its build took 183 s against
+# 139 s (side by side, 2026-12-24). FUZZ_SANITIZER=address also watches
+# the dependencies' unsafe code (not their C: cargo fuzz instruments Rust).
+# The machine's stable toolchain is told to accept the unstable flags.
 # Each target's longest input: a recording of a few chunks; a datagram
 # (the longest message is 112 bytes; longer inputs only test the length
 # check); a few dozen handshake and session steps; an RTDE stream of a few
@@ -144,7 +165,7 @@ fuzz: setup
 		t=$${tl%%:*}; len=$${tl##*:}; \
 		mkdir -p fuzz/corpus/$$t; \
 		echo "fuzz $$t:"; \
-		(cd fuzz && RUSTC_BOOTSTRAP=1 cargo fuzz run $$t corpus/$$t seeds/$$t -- \
+		(cd fuzz && env -u RUSTC_WORKSPACE_WRAPPER RUSTC_BOOTSTRAP=1 cargo fuzz run --sanitizer $(FUZZ_SANITIZER) $$t corpus/$$t seeds/$$t -- \
 			-max_total_time=$(FUZZ_SECONDS) -max_len=$$len -rss_limit_mb=2048 \
 			-print_final_stats=1 2>&1 \
 			| grep -E "^(Done|stat::number_of_executed_units)|ERROR|panicked" ; test $${PIPESTATUS[0]} -eq 0) || exit 1; \

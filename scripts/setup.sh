@@ -16,6 +16,11 @@ ORT_DIR="$DEPS/onnxruntime-$ORT_VERSION"
 CHECK_ONLY=0
 [[ "${1:-}" == "--check" ]] && CHECK_ONLY=1
 
+# make test compiles the workspace's crates with clippy-driver -D warnings
+# (scripts/clippy-rustc.sh); a crate `cargo install` builds is the member of
+# a workspace of its own, and must not be linted.
+unset RUSTC_WORKSPACE_WRAPPER
+
 log() { printf 'setup: %s\n' "$*" >&2; }
 die() { printf 'setup: error: %s\n' "$*" >&2; exit 1; }
 
