@@ -119,8 +119,10 @@ qualify: setup
 # The paper's 12-variant study (study/run.py, docs/study/README.md): each
 # training and each trial one Ray task, 1 CPU each, on a local Ray bound to
 # loopback, or on the cluster RAY_ADDRESS names (the binaries at the same
-# path on every node). The full form: 12 variants x 3 seeds, 4 students x
-# 3 goals x 3 operators, release binaries, rendered into docs/study. QUICK=1
+# path on every node). The full form: the qualification in full first
+# (make qualify: the verdict the study's variants are read beside), then
+# 12 variants x 3 seeds, 4 students x 3 goals x 3 operators, release
+# binaries, rendered into docs/study. QUICK=1
 # (make test): 2 variants x 1 seed x 1 robot, a tiny budget, the debug
 # binaries that make test's cargo test --workspace has built (run.py
 # refuses if they are missing), rendered into out/study-quick/report and
@@ -130,6 +132,7 @@ STUDY_DOCS := $(if $(QUICK),out/study-quick/report,docs/study)
 STUDY_BIN := target/$(if $(QUICK),debug,release)
 
 study: setup
+	$(if $(QUICK),,$(MAKE) --no-print-directory qualify)
 	$(if $(QUICK),,$(CARGO) build --quiet --release -p tactile-cli -p tactile-training)
 	$(VENV_PY) study/run.py $(if $(QUICK),--quick) --out $(STUDY_OUT) --bin-dir $(STUDY_BIN)
 	$(VENV_PY) study/report.py $(STUDY_OUT)/results.json --docs $(STUDY_DOCS)
