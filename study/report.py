@@ -498,7 +498,7 @@ def estimate(results) -> list[str] | None:
     if missing:
         out.append(f"- Not measured in this run (left out of the sums): {', '.join(missing)}.")
     out.append("- The run's binaries were the debug build (dependencies, candle's kernels among them, at "
-               "opt-level 2; our code at 1) where bin_dir says target/debug or a copy of it; `make study` "
+               "opt-level 2, and so are the SDK, the simulator and the training crate; the CLI at 1) where bin_dir says target/debug or a copy of it; `make study` "
                "uses the release build, somewhat faster.")
     return out + [""]
 
