@@ -235,3 +235,51 @@ fn the_reference_policy_reads_forces_for_the_trials_object() {
     assert_eq!(trial["success"], true, "{trial}");
     assert!(trial["frechet_m"].as_f64().unwrap() < 0.06, "{trial}");
 }
+
+/// The HIL replay through the tools a user runs: `tactile eval --out`
+/// records a closed loop in the realistic world (every nuisance on), and
+/// `tactile replay` of that recording through the same model gives the
+/// loop's own answers for every frame pair (measured: exactly, on an 8 s
+/// gantry trial, 235 pairs; 2026-12-24). The robot's twist lags what the
+/// policy said (shaping, latency, the firmware's moves): that comparison is
+/// finite and not exact (RMSE 0.021 m/s, cosine 0.77, there).
+#[test]
+fn a_replay_of_an_eval_recording_gives_the_loops_answers() {
+    let dir = std::env::temp_dir().join(format!("tactile-eval-replay-{}", std::process::id()));
+    let d = dir.to_str().unwrap();
+    tactile(&[
+        "eval",
+        "--embodiment",
+        "sim:gantry3d",
+        "--goal",
+        "1",
+        "--trials",
+        "1",
+        "--seconds",
+        "3",
+        "--out",
+        d,
+        "--json",
+    ]);
+    let recording = dir.join("trial0.mcap");
+    // The loop's answers, one per perceived pair, as the recording holds them.
+    let answers = Recording::open(&recording).unwrap().policy_twists.len() as u64;
+    let replay = tactile(&[
+        "replay",
+        recording.to_str().unwrap(),
+        "--policy",
+        "hhd-sfe-pt",
+        "--fast",
+        "--json",
+    ]);
+    std::fs::remove_dir_all(&dir).ok();
+    let n = replay["frames"].as_u64().unwrap();
+    // 3 s at the gantry's camera rate: about 88 pairs.
+    assert!(n > 50, "{replay}");
+    assert_eq!(n, answers, "every recorded pair replayed: {replay}");
+    assert_eq!(replay["policy_compared"].as_u64(), Some(n), "{replay}");
+    let max = replay["policy_max_error"].as_f64().unwrap();
+    assert!(max <= 1e-6, "the replay differs from the loop by {max} m/s");
+    let rmse = replay["velocity_rmse"].as_f64().unwrap();
+    assert!(rmse.is_finite() && rmse > 0.0, "{replay}");
+}
