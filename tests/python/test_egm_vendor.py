@@ -129,9 +129,16 @@ def test_abb_robot_client_streams_against_the_peer_and_moves_its_robot():
         if all(abs(di - vi * CYCLE_S) < 1e-9 for di, vi in zip(step_mm, v)):
             exact += 1
         else:
-            # Never more than two cycles' worth (a late answer's cycle and
-            # its own).
-            assert math.dist(step_mm, [0, 0, 0]) <= 2 * math.dist(v, [0, 0, 0]) * CYCLE_S + 1e-9, step_mm
+            # Never more than the controller's own clock allows: the time
+            # between the two cycles (header.tm, ms: more than a cycle when
+            # the controller itself ran late and skipped cycles, which it
+            # integrates) and one cycle more (a late answer's), plus the
+            # clock's 1 ms rounding. Two cycles' worth, the bound before,
+            # failed on an idle machine when the simulated controller was
+            # descheduled: 0.39 mm, v for 17 ms (2026-12-24).
+            elapsed_s = (s1.robot_message.header.tm - s0.robot_message.header.tm) * 1e-3
+            bound = math.dist(v, [0, 0, 0]) * (elapsed_s + CYCLE_S + 1e-3)
+            assert math.dist(step_mm, [0, 0, 0]) <= bound + 1e-9, (step_mm, elapsed_s)
     assert exact >= 0.85 * (len(phase1) - 1), (exact, len(phase1))
     # And in all, v*t on the controller's clock (header.tm, ms) less the
     # late cycles.
