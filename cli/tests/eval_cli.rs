@@ -274,7 +274,7 @@ fn a_replay_of_an_eval_recording_gives_the_loops_answers() {
     ]);
     std::fs::remove_dir_all(&dir).ok();
     let n = replay["frames"].as_u64().unwrap();
-    // 3 s at the gantry's camera rate: about 88 pairs.
+    // 3 s at the 29 pairs/s of the 8 s trial above (235): about 88 pairs.
     assert!(n > 50, "{replay}");
     assert_eq!(n, answers, "every recorded pair replayed: {replay}");
     assert_eq!(replay["policy_compared"].as_u64(), Some(n), "{replay}");
