@@ -169,15 +169,21 @@ fn the_robot_follows_the_commanded_velocity_and_holds_on_stop() {
     assert!(d_held < 1e-9, "moved {d_held} m while held");
     // v*t: the first command is answered within a cycle of t0, the stop
     // within a cycle of its return (CyclicEmbodiment::stop waits for it);
-    // 3 cycles and the host's wake-up latency (x4) of slack.
+    // 3 cycles and the host's wake-up latency (x4) of slack. A cycle the
+    // controller counted late (the adapter's answer missed it: it holds)
+    // or skipped (descheduled: it integrates, with less than the cycle's
+    // feed-forward) moves it less by at most v * cycle: beside two busy
+    // loops up to 37 cycles were (2026-12-24).
     let moved = Vector3::from(report.position) - start;
     let expected = v * moving_s;
-    let slack_s =
-        3.0 * CYCLE.as_secs_f64() + 4.0 * wake_latency(20, Duration::from_millis(1)).as_secs_f64();
+    let missed = report.late + report.overruns;
+    let slack_s = (3 + missed) as f64 * CYCLE.as_secs_f64()
+        + 4.0 * wake_latency(20, Duration::from_millis(1)).as_secs_f64();
     let err = (moved - expected).norm();
     assert!(
         err < v.norm() * slack_s,
-        "moved {moved:?} m, v*t {expected:?} m ({err} m off, allowed {})",
+        "moved {moved:?} m, v*t {expected:?} m ({err} m off, allowed {}; {missed} cycles late \
+         or skipped)",
         v.norm() * slack_s
     );
     // Direction: the answers' pose and speed are along v.
@@ -201,7 +207,16 @@ fn the_robot_follows_the_commanded_velocity_and_holds_on_stop() {
     let report = peer.report();
     // 0.9 s of 4 ms cycles is 225; at least 150 on a loaded host.
     assert!(report.answered > 150, "{report:?}");
-    assert_eq!(peer.echoed(), report.answered);
+    // Every answer echoed a seqno the controller sent: its cycle's own, or
+    // an earlier one's when it came after that cycle's deadline (the
+    // controller counted that cycle late). A clean-clone run saw 3 of 237
+    // answers so (2026-12-24).
+    let late_echoes = peer.echoed_late();
+    assert_eq!(peer.echoed() + late_echoes, report.answered, "{report:?}");
+    assert!(
+        late_echoes <= report.late,
+        "{late_echoes} late echoes: {report:?}"
+    );
     assert_eq!(report.refused, 0);
 }
 
@@ -214,14 +229,17 @@ fn missing_answers_stop_egm_with_its_comm_timeout_and_the_adapter_reports_it_in_
     let dropped = Instant::now();
     let (e, noticed) = until_error(&mut adapter, Duration::from_secs(3));
     let stopped_at = peer.stopped_at().expect("the peer stopped");
+    let decided_at = peer.decided_at().expect("the peer decided");
     let report = peer.wait(Duration::from_secs(1));
     let why = report.stopped.clone().unwrap();
     assert!(why.contains("ERR_UDPUC_COMM"), "{why}");
     // The controller waited its CommTimeout (never early): the last answer
-    // it took came up to a cycle before the injection, and its last cycle
-    // went out a cycle before it decided; so at least 200 - 2 * 4 ms.
-    let waited = stopped_at.duration_since(dropped).as_secs_f64() * 1e3;
-    assert!(waited > 200.0 - 8.0, "stopped after {waited} ms");
+    // it took came up to a cycle before the injection, so it decided at
+    // least 200 - 4 ms after it. (Measured to its last cycle sent instead,
+    // a controller descheduled before deciding read as 190.5 ms, beside
+    // two busy cores; 2026-12-24.)
+    let waited = decided_at.duration_since(dropped).as_secs_f64() * 1e3;
+    assert!(waited > 200.0 - 4.0, "decided after {waited} ms");
     let (fault, reason) = fault_of(&e);
     assert_eq!(fault, EmbodimentFault::Timeout);
     assert!(reason.contains("fell silent"), "{reason}");
@@ -283,8 +301,14 @@ fn garbage_and_corrupt_cycles_are_skipped_without_stopping() {
         // Nor is garbage to the controller the sensor's answer.
         stranger.send_to(b"\x0a\x02\x08", peer.addr()).unwrap();
     }
-    peer.inject(EgmFault::Corrupt(5));
-    std::thread::sleep(Duration::from_millis(100));
+    // Five damaged cycles, one at a time: five in a row are 20 ms of the
+    // adapter's 29 ms silence limit, and a controller descheduled for 9 ms
+    // more beside two busy loops then read as a stop (2026-12-24).
+    for _ in 0..5 {
+        peer.inject(EgmFault::Corrupt(1));
+        std::thread::sleep(Duration::from_millis(12));
+    }
+    std::thread::sleep(Duration::from_millis(40));
     adapter
         .command(&Command::Velocity(Vector3::zeros()))
         .unwrap();
@@ -301,8 +325,15 @@ fn garbage_and_corrupt_cycles_are_skipped_without_stopping() {
 #[test]
 fn the_loopback_benchmark_answers_within_the_cycle() {
     let report = tactile_sim::peers::egm::loopback_latency(250).unwrap();
-    assert_eq!(report.cycles, 250, "{report:?}");
-    assert!(report.latency_ns.len() > 200, "{}", report.latency_ns.len());
+    // 250 cycles of the controller's clock: sent, or skipped while the
+    // host descheduled its thread (a clean-clone run on an idle machine
+    // sent 249; 2026-12-24).
+    assert_eq!(report.cycles + report.overruns, 250, "{report:?}");
+    // Each cycle sent was answered in its cycle (a latency recorded) or
+    // counted late, the last one perhaps as the adapter ended.
+    let answered = report.latency_ns.len() as u64;
+    assert_eq!(answered + report.late, report.cycles, "{report:?}");
+    assert!(answered > 200, "{answered} cycles answered in time");
     let (median, p99, max) = tactile_sim::peers::latency_summary(&report.latency_ns);
     println!("egm loopback: median {median} ns, p99 {p99} ns, max {max} ns");
     // The budget is the 4 ms cycle.

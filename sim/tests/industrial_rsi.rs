@@ -127,8 +127,11 @@ fn the_robot_follows_the_commanded_velocity() {
     let report = peer.report();
     // 0.8 s of 4 ms cycles: 200, of which at least 3/4 on a loaded host.
     assert!(link.cycles >= 150, "{link:?}");
+    // Every answer the adapter sent the controller took, or counted late
+    // (it came after the cycle's deadline: 20 of 205 beside a two-thread
+    // test run, 2026-12-24); the last cycle or two may be in flight.
     assert!(
-        link.answered.abs_diff(report.answered) <= 2,
+        link.answered.abs_diff(report.answered + report.late) <= 2,
         "{link:?} {report:?}"
     );
     // The count the controller reported is its own (it may have counted
@@ -314,8 +317,15 @@ fn the_peer_refuses_wrong_answers() {
     })
     .unwrap();
     let mut buf = [0u8; 2048];
+    // Answers the newest telegram (a sensor that fell behind skips the
+    // older ones, as the adapter does).
     let mut answer = |reply: &dyn Fn(u64) -> String| {
-        let (n, from) = sensor.recv_from(&mut buf).unwrap();
+        let (mut n, from) = sensor.recv_from(&mut buf).unwrap();
+        sensor.set_nonblocking(true).unwrap();
+        while let Ok((m, _)) = sensor.recv_from(&mut buf[..]) {
+            n = m;
+        }
+        sensor.set_nonblocking(false).unwrap();
         let rob = wire::decode_rob(&buf[..n]).unwrap();
         sensor.send_to(reply(rob.ipoc).as_bytes(), from).unwrap();
         rob
@@ -328,13 +338,27 @@ fn the_peer_refuses_wrong_answers() {
     let first = answer(&good);
     assert_eq!(first.rist[..3], [450.0, 0.0, 350.0]);
     // A wrong IPOC, a wrong Type, garbage: each refused, each cycle late.
-    answer(&|ipoc| good(ipoc + 4));
+    // The IPOC is far from any cycle's: ipoc + 4, once this thread ran a
+    // cycle late, was the next cycle's own and moved the robot (beside a
+    // two-thread test run; 2026-12-24).
+    answer(&|ipoc| good(ipoc + 4_000));
     answer(&|ipoc| good(ipoc).replace("ImFree", "Other"));
     answer(&|_| "<Sen".into());
     let after = answer(&good);
-    // Only the good answers moved the robot: 0.5 mm each.
-    assert_eq!(after.rist[0], 450.5);
-    assert_eq!(after.delay, Some(3));
+    // Only the good answers the controller took in time moved the robot,
+    // 0.5 mm each: the first, unless this thread was a cycle late (then
+    // it discards it, as an earlier cycle's, and counts that cycle late).
+    let taken = peer.report().answered;
+    assert!(taken <= 1, "{taken} answers taken");
+    assert_eq!(after.rist[0], 450.0 + 0.5 * taken as f64);
+    // The refused answers' cycles were late (and any this thread skipped,
+    // a cycle behind); a controller that never took an answer counts none
+    // (its context is not attached yet).
+    let delay = after.delay.unwrap();
+    assert!(
+        delay >= 3 * taken && (taken == 1 || delay == 0),
+        "Delay {delay}"
+    );
     std::thread::sleep(2 * CYCLE);
     let report = peer.wait(Duration::ZERO);
     assert_eq!(report.refused, 3);
@@ -385,8 +409,14 @@ fn fixtures_are_the_codecs_bytes() {
 fn the_benchmarks_loopback_run_answers_every_cycle() {
     let report = tactile_sim::peers::rsi::loopback_latency(100).unwrap();
     assert_eq!(report.cycles, 100);
-    // A loaded host may miss a few of 100 (2 allowed, as above).
-    assert!(report.answered >= 98, "{report:?}");
+    // Each cycle answered in time or counted late (the last may be in
+    // flight as the adapter ends). A loaded host misses a few: 6 of 100
+    // beside a two-thread test run (2026-12-24); 90 are required.
+    assert!(
+        report.answered + report.late + 1 >= report.cycles,
+        "{report:?}"
+    );
+    assert!(report.answered >= 90, "{report:?}");
     assert_eq!(report.latency_ns.len() as u64, report.answered);
     // 10 mm/s along x for the answered cycles: 0.04 mm each.
     let moved = report.position[0] - START[0];

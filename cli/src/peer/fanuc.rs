@@ -71,8 +71,6 @@ struct Details {
     joints_deg: [f64; 6],
     /// `refused`, by reason.
     refused_by: Refusals,
-    /// Cycles the peer's own thread overslept (statuses it never sent).
-    overruns: u64,
     /// Late commands skipped after the robot coasted through their cycles.
     skipped_late: u64,
     /// Accepted commands' sequence number minus the newest status's:
@@ -151,7 +149,6 @@ pub fn run(args: &Args) -> Result<()> {
     let extra = Details {
         joints_deg,
         refused_by: end.refusals,
-        overruns: end.overruns,
         skipped_late: end.skipped_late,
         command_lead: end.command_lead,
     };

@@ -92,7 +92,8 @@ pub struct EgmPeerConfig {
     pub max_speed: f64,
     /// The robot's TCP acceleration limit, m/s^2.
     pub max_accel: f64,
-    /// Stop (as ended) after this many cycles.
+    /// Stop (as ended) after this many cycles of its clock: sent, or
+    /// skipped while its thread was descheduled ([`PeerReport::overruns`]).
     pub cycles: Option<u64>,
     /// Latencies kept (the first answered cycles).
     pub record: usize,
@@ -130,8 +131,14 @@ struct Shared {
     report: PeerReport,
     /// When it sent its last cycle before stopping.
     stopped_at: Option<Instant>,
+    /// When it decided to stop (after `stopped_at` by a cycle, or more if
+    /// its thread was descheduled in between).
+    decided_at: Option<Instant>,
     /// Answers whose seqno was the cycle's own (an echoing sensor).
     echoed: u64,
+    /// Answers whose seqno was an earlier cycle's (an echoing sensor that
+    /// answered after that cycle's deadline).
+    echoed_late: u64,
     done: bool,
 }
 
@@ -217,9 +224,21 @@ impl EgmPeer {
         lock(&self.inner.shared).stopped_at
     }
 
+    /// When the controller decided to stop (its CommTimeout ran out, a
+    /// fault, the cycle count), once it has.
+    pub fn decided_at(&self) -> Option<Instant> {
+        lock(&self.inner.shared).decided_at
+    }
+
     /// Answers that carried their cycle's own seqno.
     pub fn echoed(&self) -> u64 {
         lock(&self.inner.shared).echoed
+    }
+
+    /// Answers that carried an earlier cycle's seqno: a sensor's answer
+    /// that arrived after its cycle's deadline, read in a later cycle.
+    pub fn echoed_late(&self) -> u64 {
+        lock(&self.inner.shared).echoed_late
     }
 
     /// Injects `fault` at the next cycle.
@@ -400,6 +419,7 @@ impl Controller {
         let mut pacer = Pacer::new(cycle);
         let mut last_answer = Instant::now();
         let mut overruns = 0;
+        let mut scheduled = self.config.faults.clone();
         let mut k: u64 = 0;
         loop {
             if self.inner.shutdown.load(Ordering::Acquire) {
@@ -409,19 +429,11 @@ impl Controller {
                 self.mark_stopped();
                 return None;
             }
-            // The faults due now.
-            let due: Vec<EgmFault> = {
-                let mut injected = lock(&self.inner.injected);
-                let mut due: Vec<EgmFault> = injected.drain(..).collect();
-                due.extend(
-                    self.config
-                        .faults
-                        .iter()
-                        .filter(|(at, _)| *at == k)
-                        .map(|(_, f)| *f),
-                );
-                due
-            };
+            // The faults due now: injected ones, and the scheduled ones
+            // whose cycle has come, or passed while the controller's
+            // thread was descheduled (k moves on by the skipped cycles).
+            let mut due: Vec<EgmFault> = lock(&self.inner.injected).drain(..).collect();
+            due.extend(take_due(&mut scheduled, k));
             for f in due {
                 match f {
                     EgmFault::DropAnswers => self.drop_answers = true,
@@ -539,10 +551,17 @@ impl Controller {
                 let latency = arrived.duration_since(sent_at).as_nanos() as u64;
                 let first = !answered;
                 answered = true;
-                let echoed = header.seqno == Some(self.seqno);
                 let mut s = lock(&self.inner.shared);
                 s.report.answered += 1;
-                s.echoed += u64::from(echoed);
+                match header.seqno {
+                    Some(n) if n == self.seqno => s.echoed += 1,
+                    // An earlier cycle's: the answer to it arrived after
+                    // that cycle's deadline (the sensor was late).
+                    Some(n) if (1..1 << 31).contains(&self.seqno.wrapping_sub(n)) => {
+                        s.echoed_late += 1
+                    }
+                    _ => {}
+                }
                 if first && s.report.latency_ns.len() < self.config.record {
                     s.report.latency_ns.push(latency);
                 }
@@ -564,6 +583,7 @@ impl Controller {
             {
                 let mut s = lock(&self.inner.shared);
                 s.report.position = (self.p * 1e-3).into();
+                s.report.overruns = overruns;
             }
         }
     }
@@ -608,6 +628,7 @@ impl Controller {
         let mut s = lock(&self.inner.shared);
         let at = self.last_sent.unwrap_or_else(Instant::now);
         s.stopped_at.get_or_insert(at);
+        s.decided_at.get_or_insert_with(Instant::now);
     }
 
     /// Sends this cycle's `EgmRobot` (stamped with `deadline`, the cycle's
@@ -667,6 +688,21 @@ impl Controller {
     }
 }
 
+/// Removes and returns the scheduled faults due by controller cycle `k`
+/// (every one at or before it: `k` jumps over the cycles a descheduled
+/// controller skipped, and a fault scheduled in one still fires).
+fn take_due(scheduled: &mut Vec<(u64, EgmFault)>, k: u64) -> Vec<EgmFault> {
+    let mut due = Vec::new();
+    scheduled.retain(|(at, f)| {
+        let now = *at <= k;
+        if now {
+            due.push(*f);
+        }
+        !now
+    });
+    due
+}
+
 /// A peer and the SDK's adapter on loopback: a thread commands a small
 /// velocity at the cycle rate for `cycles` cycles; the peer's report, with
 /// every cycle's latency.
@@ -682,9 +718,30 @@ pub fn loopback_latency(cycles: u64) -> Result<PeerReport> {
         CyclicConfig::for_robot(&robot, Duration::from_millis(4)),
     )?;
     let v = tactile::embodiment::Command::Velocity(Vector3::new(0.01, 0.0, 0.0));
-    while adapter.command(&v).is_ok() && peer.report().cycles < cycles {
+    // Until the controller's clock ran `cycles` (a cycle it skipped,
+    // descheduled, is never sent: cycles + overruns).
+    while adapter.command(&v).is_ok() && {
+        let r = peer.report();
+        r.cycles + r.overruns < cycles
+    } {
         std::thread::sleep(Duration::from_millis(4));
     }
     drop(adapter);
     Ok(peer.wait(Duration::from_secs(2)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_fault_scheduled_in_a_skipped_cycle_still_fires() {
+        let mut scheduled = vec![(5, EgmFault::MotorsOff), (9, EgmFault::Corrupt(2))];
+        assert_eq!(take_due(&mut scheduled, 4), vec![]);
+        // Descheduled from cycle 4 to 7: cycle 5 was skipped.
+        assert_eq!(take_due(&mut scheduled, 7), vec![EgmFault::MotorsOff]);
+        assert_eq!(take_due(&mut scheduled, 8), vec![]);
+        assert_eq!(take_due(&mut scheduled, 9), vec![EgmFault::Corrupt(2)]);
+        assert!(scheduled.is_empty());
+    }
 }

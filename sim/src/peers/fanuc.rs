@@ -227,8 +227,6 @@ impl Default for FanucPeerConfig {
 struct Shared {
     report: Mutex<PeerReport>,
     refusals: Mutex<Refusals>,
-    /// Cycles the controller's thread overslept (each a status not sent).
-    overruns: std::sync::atomic::AtomicU64,
     /// Commands skipped as late (see `step`).
     skipped: std::sync::atomic::AtomicU64,
     /// Accepted commands' sequence minus the newest status's: lowest, highest.
@@ -273,7 +271,6 @@ impl FanucPeer {
                 ..PeerReport::default()
             }),
             refusals: Mutex::new(Refusals::default()),
-            overruns: std::sync::atomic::AtomicU64::new(0),
             skipped: std::sync::atomic::AtomicU64::new(0),
             command_lead: Mutex::new(None),
             joints: Mutex::new(config.joints),
@@ -311,7 +308,7 @@ impl FanucPeer {
     /// Cycles the controller's thread was too late to send (the host saw
     /// each as a status lost: a gap in the sequence numbers).
     pub fn overruns(&self) -> u64 {
-        self.shared.overruns.load(Ordering::Relaxed)
+        lock(&self.shared.report).overruns
     }
 
     /// Status cycles sent so far.
@@ -350,7 +347,6 @@ impl FanucPeer {
             report: self.report(),
             joints: self.joints(),
             refusals: self.refusals(),
-            overruns: self.overruns(),
             skipped_late: self.shared.skipped.load(Ordering::Relaxed),
             command_lead: *lock(&self.shared.command_lead),
         }
@@ -379,8 +375,6 @@ pub struct FanucPeerEnd {
     pub joints: [f64; 6],
     /// The refused packets, by reason.
     pub refusals: Refusals,
-    /// Cycles the controller's thread overslept.
-    pub overruns: u64,
     /// Late commands skipped: they arrived after the controller had
     /// coasted through their cycles (see [`FanucPeer`]'s docs).
     pub skipped_late: u64,
@@ -492,6 +486,7 @@ impl Controller {
 
     fn run(mut self) {
         let mut pacer = Pacer::new(self.config.cycle);
+        let mut overruns = 0;
         let begun = Instant::now();
         let mut ended: Option<String> = None;
         while ended.is_none() && !self.shared.shutdown.load(Ordering::Acquire) {
@@ -499,9 +494,10 @@ impl Controller {
             let deadline = pacer.deadline();
             self.receive_until(deadline);
             pacer.wait();
-            self.shared
-                .overruns
-                .store(pacer.overruns, Ordering::Relaxed);
+            if pacer.overruns != overruns {
+                overruns = pacer.overruns;
+                lock(&self.shared.report).overruns = overruns;
+            }
             if !self.streaming {
                 if self.cycles > 0 {
                     ended = Some(String::new());

@@ -25,6 +25,12 @@ pub struct PeerReport {
     pub late: u64,
     /// Packets it refused (malformed, wrong sequence, wrong sender).
     pub refused: u64,
+    /// Cycles its own thread woke up too late to send ([`Pacer::overruns`]:
+    /// the host descheduled it for more than a cycle). A real controller
+    /// never misses one; the simulated one skips them on its clock, as an
+    /// interpolator does, so tests read their bounds from this count
+    /// rather than expect every cycle sent.
+    pub overruns: u64,
     /// The robot's tool-centre position, base frame, m.
     pub position: [f64; 3],
     /// Why the controller stopped the robot, in the vendor's words (its

@@ -25,7 +25,7 @@
 //! the pose reported is exactly the corrections' sum.
 
 use std::net::{SocketAddr, UdpSocket};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -139,7 +139,6 @@ struct Shared {
     done: Mutex<Option<Instant>>,
     done_changed: Condvar,
     shutdown: AtomicBool,
-    overruns: AtomicU64,
 }
 
 /// The simulated controller, on its own thread.
@@ -197,7 +196,6 @@ impl RsiPeer {
             done: Mutex::new(None),
             done_changed: Condvar::new(),
             shutdown: AtomicBool::new(false),
-            overruns: AtomicU64::new(0),
         });
         let controller = Controller {
             socket,
@@ -239,7 +237,7 @@ impl RsiPeer {
     /// for more than a cycle and sent nothing: a real one never does). A
     /// stall of a cycle and 25 ms looks to the adapter like a stop.
     pub fn overruns(&self) -> u64 {
-        self.shared.overruns.load(Ordering::Relaxed)
+        lock(&self.shared.report).overruns
     }
 
     /// When the controller stopped (the RSI context or the program), if it
@@ -328,9 +326,11 @@ impl Controller {
                 return None;
             }
             // A host that missed cycles: the controller's clock ran on.
-            ipoc += (pacer.overruns - overruns) * cycle_ms;
-            overruns = pacer.overruns;
-            self.shared.overruns.store(overruns, Ordering::Relaxed);
+            if pacer.overruns != overruns {
+                ipoc += (pacer.overruns - overruns) * cycle_ms;
+                overruns = pacer.overruns;
+                lock(&self.shared.report).overruns = overruns;
+            }
             if c.max_cycles.is_some_and(|m| cycle >= m) {
                 return None;
             }

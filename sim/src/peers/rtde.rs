@@ -528,7 +528,6 @@ fn spawn(name: &str, f: impl FnOnce() + Send + 'static) -> Result<JoinHandle<()>
 /// The controller's cycle: faults, the program, the robot, the outputs.
 fn controller(shared: &Shared) {
     let cycle = lock(shared).config.cycle;
-    let dt = cycle.as_secs_f64();
     let mut pacer = Pacer::new(cycle);
     let mut cycles: u64 = 0;
     while !shared.shutdown.load(Ordering::Acquire) {
@@ -536,6 +535,12 @@ fn controller(shared: &Shared) {
         cycles += 1;
         let mut s = lock(shared);
         let s = &mut *s;
+        // The cycles this thread overslept (descheduled) are not sent, but
+        // the robot and the controller's clock ran through them: a robot
+        // that lost them would fall behind the host's v*t.
+        let skipped = pacer.overruns - s.report.overruns;
+        s.report.overruns = pacer.overruns;
+        let dt = cycle.as_secs_f64() * (1 + skipped) as f64;
         let now = Instant::now();
         // Faults due.
         let mut k = 0;
