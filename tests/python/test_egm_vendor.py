@@ -120,37 +120,49 @@ def test_abb_robot_client_streams_against_the_peer_and_moves_its_robot():
     # The header's seqno counts the cycles, one by one.
     assert seqnos == list(range(seqnos[0], seqnos[0] + len(seqnos))), "gaps in seqno"
     # 1. The pose is one cycle ahead and speedRef its feed-forward: a cycle
-    # answered in time moves the robot exactly v*cycle, one answered late
-    # (the client descheduled past the 4 ms) moves it nothing. On a loaded
-    # 2-core machine 3 % of the cycles were late; allowed: 15 %.
+    # answered in time moves the robot exactly v*cycle. One answered late
+    # (the client descheduled past the 4 ms) moves it nothing, and one
+    # after cycles the controller skipped (its own thread descheduled:
+    # header.tm jumps) moves it by less than v times the controller's
+    # elapsed time. Both are the host's doing and the peer counts them
+    # (late, overruns), so the steps that are not exact are bounded by its
+    # counts, not by a fixed share: a clean-clone run on an idle machine
+    # whose 1 ms sleeps woke up to 15 ms late (2026-12-24) saw more than
+    # the 15 % once allowed.
     exact = 0
+    inexact_s = 0.0
     for s0, s1 in zip(phase1, phase1[1:]):
         step_mm = [p1 - p0 for p0, p1 in zip(s0.cartesian[0], s1.cartesian[0])]
+        # The controller's clock (header.tm, ms) between the two cycles.
+        elapsed_s = (s1.robot_message.header.tm - s0.robot_message.header.tm) * 1e-3
         if all(abs(di - vi * CYCLE_S) < 1e-9 for di, vi in zip(step_mm, v)):
             exact += 1
         else:
-            # Never more than the controller's own clock allows: the time
-            # between the two cycles (header.tm, ms: more than a cycle when
-            # the controller itself ran late and skipped cycles, which it
-            # integrates) and one cycle more (a late answer's), plus the
-            # clock's 1 ms rounding. Two cycles' worth, the bound before,
-            # failed on an idle machine when the simulated controller was
-            # descheduled: 0.39 mm, v for 17 ms (2026-12-24).
-            elapsed_s = (s1.robot_message.header.tm - s0.robot_message.header.tm) * 1e-3
+            inexact_s += elapsed_s
+            # Never more than the controller's own clock allows: its
+            # elapsed time and one cycle more (a late answer's), plus the
+            # clock's 1 ms rounding.
             bound = math.dist(v, [0, 0, 0]) * (elapsed_s + CYCLE_S + 1e-3)
             assert math.dist(step_mm, [0, 0, 0]) <= bound + 1e-9, (step_mm, elapsed_s)
-    assert exact >= 0.85 * (len(phase1) - 1), (exact, len(phase1))
-    # And in all, v*t on the controller's clock (header.tm, ms) less the
-    # late cycles.
+    inexact = len(phase1) - 1 - exact
+    # Each late or skipped-over cycle spoils at most two steps (its own and
+    # the catch-up); and most are exact whatever the host (the client
+    # drives the robot at all).
+    assert inexact <= 2 * (report["late"] + report["overruns"]), (inexact, report)
+    assert exact >= 0.5 * (len(phase1) - 1), (exact, len(phase1))
+    # And in all, v*t on the controller's clock, short by at most v times
+    # the time of the inexact steps (exact ones contribute v*cycle each).
     dt = (b.robot_message.header.tm - phase1[0].robot_message.header.tm) * 1e-3
     moved = [pb - pa for pa, pb in zip(phase1[0].cartesian[0], b.cartesian[0])]
     for m, vi in zip(moved, v):
-        assert abs(m - vi * dt) <= abs(vi) * 0.15 * dt + 1e-9, (moved, v, dt)
+        assert abs(m - vi * dt) <= abs(vi) * (inexact_s + CYCLE_S + 1e-3) + 1e-9, (moved, v, dt, inexact_s)
     # 2. A step decays as exp(-K t) toward the target. The first step
     # answer covers the cycle after b (b's own answer, phase 1's last,
     # moved y by v*cycle), so the error starts at 5 mm - v_y*cycle and
     # decays over n-1 cycles: 200 cycles (8 time constants) leave 1.8 um.
-    n = c.robot_message.header.seqno - b.robot_message.header.seqno
+    # Cycles on the controller's clock (header.tm): a skipped cycle, never
+    # sent, still decays the error.
+    n = round((c.robot_message.header.tm - b.robot_message.header.tm) * 1e-3 / CYCLE_S)
     remaining = target[1] - c.cartesian[0][1]
     expected = (5.0 - v[1] * CYCLE_S) * math.exp(-GAIN * CYCLE_S * (n - 1))
     # Exact when the answers around the switch were in time; one late
@@ -162,7 +174,9 @@ def test_abb_robot_client_streams_against_the_peer_and_moves_its_robot():
     assert all(abs(pd - pc) < 2e-3 for pc, pd in zip(c.cartesian[0], d.cartesian[0]))
     # The peer's robot is where the client read it last (it held still).
     last = states[-1].cartesian[0]
-    assert report["cycles"] == CYCLES
+    # CYCLES of the controller's clock: sent, or skipped while the host
+    # descheduled its thread.
+    assert report["cycles"] + report["overruns"] == CYCLES, report
     assert report["stopped"] is None
     assert report["refused"] == 0
     assert report["answered"] >= 1000

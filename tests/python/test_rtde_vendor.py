@@ -47,6 +47,17 @@ def start_peer(cycles, *extra):
     return proc
 
 
+def wake_overshoot(samples=50, sleep_s=0.001):
+    """The median overshoot of `samples` sleeps of `sleep_s`, s: how late
+    this host wakes a sleeping thread right now."""
+    late = []
+    for _ in range(samples):
+        t = time.monotonic()
+        time.sleep(sleep_s)
+        late.append(time.monotonic() - t - sleep_s)
+    return sorted(late)[len(late) // 2]
+
+
 def finish(proc):
     out, err = proc.communicate(timeout=30)
     assert proc.returncode == 0, err
@@ -123,6 +134,8 @@ def test_rtde_control_speedl_moves_the_peers_robot():
             c.waitPeriod(period)
         t_stop = time.monotonic()
         c.speedStop(decel)
+        # How late this host wakes a sleeping thread now (waitPeriod sleeps).
+        overshoot = wake_overshoot()
         t = t_stop - t0
         time.sleep(0.05)
         p1 = r.getActualTCPPose()
@@ -162,8 +175,12 @@ def test_rtde_control_speedl_moves_the_peers_robot():
     assert report["position"] == p1[:3], (report, p1)
     assert report["stopped"] == "rtde_control ended: ur_rtde's stopScript", report
     assert not running_after
-    # ~250 speedL cycles; >= 1,000 controller cycles seen by the client.
-    assert sent >= 200, sent
+    # ~250 speedL cycles on a host that wakes on time; each period is
+    # longer by the host's wake-up overshoot (measured just after: its
+    # median), and a third of them lost on top. A fixed 200 failed beside a
+    # two-thread build (152 commands; 2026-12-24).
+    assert sent >= max(100, t / (CYCLE_S + overshoot) * 2 / 3), (sent, t, overshoot)
+    # >= 1,000 controller cycles seen by the client.
     assert round((stamp1 - stamp0) / CYCLE_S) >= 1000, (stamp0, stamp1)
     assert report["refused"] == 0, report
 
