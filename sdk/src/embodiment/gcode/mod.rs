@@ -636,14 +636,10 @@ impl IoThread {
             // sent it (a fault, the stop under way, the commanded
             // position) already there. Writing first let wait_stopped()
             // return None at an M410 the firmware had just answered.
-            if self.link.take_changed() {
-                self.publish();
-            }
+            self.publish_if_changed();
             self.flush();
             // A failed write faults the link.
-            if self.link.take_changed() {
-                self.publish();
-            }
+            self.publish_if_changed();
         }
         self.publish();
         let mut s = lock(&self.shared);
@@ -693,6 +689,13 @@ impl IoThread {
                 Ok(()) => self.link.written(),
                 Err(e) => self.link.write_failed(&e.to_string()),
             }
+        }
+    }
+
+    /// Publishes if the link's state changed since it last did.
+    fn publish_if_changed(&mut self) {
+        if self.link.take_changed() {
+            self.publish();
         }
     }
 
