@@ -112,7 +112,8 @@ test: setup
 # (the tests read TACTILE_QUALIFY): all 20 random calibration draws, all
 # four students with sensors turned 90° (about 3 minutes on two cores), and
 # the qualification verdict on eight policies x four students x 27 trials
-# of 8 s (about 860 trials: about 50 minutes on two cores).
+# of 8 s (about 860 trials), beside the same for the reference's defective
+# copies: the first took 95 minutes on two cores (2026-12-25).
 qualify: setup
 	TACTILE_QUALIFY=1 $(CARGO) test -p tactile-sim --quiet --test calibration --test mounting_eval --test qualification -- --nocapture --include-ignored
 
