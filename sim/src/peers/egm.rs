@@ -705,7 +705,9 @@ fn take_due(scheduled: &mut Vec<(u64, EgmFault)>, k: u64) -> Vec<EgmFault> {
 
 /// A peer and the SDK's adapter on loopback: a thread commands a small
 /// velocity at the cycle rate for `cycles` cycles; the peer's report, with
-/// every cycle's latency.
+/// every cycle's latency. The adapter's error if it stopped the session
+/// first (a host that descheduled the controller past the adapter's
+/// silence limit): the cycles after it would all read as late.
 pub fn loopback_latency(cycles: u64) -> Result<PeerReport> {
     let robot = crate::profile::Profile::by_name("panda")?.robot;
     let protocol = EgmProtocol::bind(&EgmConfig::new("127.0.0.1:0".parse().expect("literal")))?;
@@ -720,10 +722,12 @@ pub fn loopback_latency(cycles: u64) -> Result<PeerReport> {
     let v = tactile::embodiment::Command::Velocity(Vector3::new(0.01, 0.0, 0.0));
     // Until the controller's clock ran `cycles` (a cycle it skipped,
     // descheduled, is never sent: cycles + overruns).
-    while adapter.command(&v).is_ok() && {
+    loop {
+        adapter.command(&v)?;
         let r = peer.report();
-        r.cycles + r.overruns < cycles
-    } {
+        if r.cycles + r.overruns >= cycles {
+            break;
+        }
         std::thread::sleep(Duration::from_millis(4));
     }
     drop(adapter);
