@@ -33,31 +33,30 @@ for _ in 1 2; do
     busy+=("$!")
 done
 failed=0
-for round in $(seq 1 "$ROUNDS"); do
-    for suite in "${SUITES[@]}"; do
-        log="$(mktemp)"
-        start=$SECONDS
-        # shellcheck disable=SC2086
-        if $CARGO test --quiet $suite >"$log" 2>&1; then
-            echo "under load, round $round: ok      ($((SECONDS - start)) s) $suite"
-        else
-            echo "under load, round $round: FAILED  ($((SECONDS - start)) s) $suite"
-            grep -E "panicked at|^---- |assert" "$log" | head -20 | sed 's/^/    /'
-            failed=$((failed + 1))
-        fi
-        rm -f "$log"
-    done
+# run ROUND LABEL PATTERN CMD...: runs CMD once, prints its outcome, and on
+# failure the log's lines matching PATTERN.
+run() {
+    local round=$1 label=$2 pattern=$3 log start
+    shift 3
     log="$(mktemp)"
     start=$SECONDS
-    # shellcheck disable=SC2086
-    if TACTILE_BIN=target/debug/tactile .venv/bin/python -m pytest -q $PYTESTS >"$log" 2>&1; then
-        echo "under load, round $round: ok      ($((SECONDS - start)) s) pytest (vendor clients)"
+    if "$@" >"$log" 2>&1; then
+        echo "under load, round $round: ok      ($((SECONDS - start)) s) $label"
     else
-        echo "under load, round $round: FAILED  ($((SECONDS - start)) s) pytest (vendor clients)"
-        grep -E "^E |Error|FAILED" "$log" | head -20 | sed 's/^/    /'
+        echo "under load, round $round: FAILED  ($((SECONDS - start)) s) $label"
+        grep -E "$pattern" "$log" | head -20 | sed 's/^/    /'
         failed=$((failed + 1))
     fi
     rm -f "$log"
+}
+for round in $(seq 1 "$ROUNDS"); do
+    for suite in "${SUITES[@]}"; do
+        # shellcheck disable=SC2086
+        run "$round" "$suite" "panicked at|^---- |assert" $CARGO test --quiet $suite
+    done
+    # shellcheck disable=SC2086
+    run "$round" "pytest (vendor clients)" "^E |Error|FAILED" \
+        env TACTILE_BIN=target/debug/tactile .venv/bin/python -m pytest -q $PYTESTS
 done
 runs=$((ROUNDS * (${#SUITES[@]} + 1)))
 if ((failed)); then
